@@ -1,0 +1,1 @@
+"""Benchmarks behind ``flowviz bench``: each times the project against a named reference."""

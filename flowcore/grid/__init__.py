@@ -1,0 +1,1 @@
+"""Multi-layer top-view grid maps (paper Section V)."""
