@@ -1,0 +1,57 @@
+"""``flowviz train --config CONFIG.yaml --out RUN_DIR [--steps N] [--device cpu|cuda] [--resume]``.
+
+Writes RUN_DIR/config.yaml (the config used), RUN_DIR/train_log.jsonl (one JSON per logged
+step: step, loss, each loss term), RUN_DIR/checkpoint.pt (latest, atomic) and
+RUN_DIR/final.pt. Under ``torchrun --nproc_per_node N`` it trains with DDP; rank 0 logs
+and saves. A config name without a path (``id3``) means the config shipped with the package.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", required=True, help="YAML config, or a shipped name: id1 ... id5")
+    p.add_argument("--out", required=True, type=Path, help="run folder")
+    p.add_argument("--steps", type=int, default=None, help="step budget (overrides the schedule's epochs)")
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="default cpu")
+    p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.pt")
+    p.add_argument("--seed", type=int, default=None, help="override run.seed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout at the end")
+
+
+def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from flowcore.errors import FlowvizError
+    from flowcore.train.config import load_train_config, shipped_config_path
+    from flowcore.train.loop import train
+
+    cfg_path = Path(args.config)
+    if not cfg_path.exists() and "/" not in args.config and not args.config.endswith(".yaml"):
+        try:
+            cfg_path = shipped_config_path(args.config)
+        except FileNotFoundError:
+            raise FlowvizError(f"{args.config}: no such config file or shipped config") from None
+    config = load_train_config(cfg_path)
+    if args.seed is not None:
+        config = dataclasses.replace(config, run=dataclasses.replace(config.run, seed=args.seed))
+    if args.steps is not None and args.steps <= 0:
+        raise FlowvizError(f"--steps must be positive, got {args.steps}")
+    if args.out.exists() and not args.out.is_dir():
+        raise FlowvizError(f"{args.out}: exists and is not a folder")
+    if (args.out / "checkpoint.pt").exists() and not args.resume:
+        raise FlowvizError(f"{args.out}: holds a run already; pass --resume to continue it or choose another --out")
+    summary = train(config, args.out, steps=args.steps, device=args.device, resume=args.resume, progress=not args.no_progress)
+    if args.json:
+        print(json.dumps({"out": str(summary.out_dir), "steps_done": summary.steps_done, "total_steps": summary.total_steps,
+                          "final_checkpoint": str(summary.final_checkpoint) if summary.final_checkpoint else None,
+                          "last_terms": summary.last_terms}))
+    else:
+        print(f"trained {summary.steps_done} steps -> {summary.final_checkpoint}", file=sys.stderr)
+    return 0

@@ -1,0 +1,130 @@
+"""Training configuration: one frozen dataclass per concern, loaded strictly from YAML.
+
+The paper's schedule (Section V-B, "Training Procedure"): batch 4, learning rate 1e-5 for
+the first 21 epochs, then halved every 10 epochs, 52 epochs in all; augmentation by a random
+rotation in [-10, 10] deg and translation in [-3.5, 3.5] m; Gaussian blur of every layer with
+a variance that shrinks during training (Section V-A, "Preprocessing"). ``max_steps`` is the
+step budget override for CPU runs: the schedule is then compressed onto that many steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from flowcore.config_io import dump_yaml, from_dict, load_yaml, to_dict
+from flowcore.grid.spec import GridSpec
+from flowcore.losses.config import LossConfig
+from flowcore.model.config import ModelConfig
+
+
+@dataclass(frozen=True)
+class BlurConfig:
+    """Gaussian blur of all layers (B). Sigma in cells, annealed linearly over training."""
+
+    enabled: bool = True
+    sigma_start_cells: float = 2.0
+    sigma_end_cells: float = 0.5
+
+    def sigma_at(self, progress: float) -> float:
+        """Sigma (cells) at training progress in [0, 1]; 0 when disabled."""
+        if not self.enabled:
+            return 0.0
+        p = min(max(progress, 0.0), 1.0)
+        return self.sigma_start_cells + (self.sigma_end_cells - self.sigma_start_cells) * p
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Random SE(2) applied to both scans of a pair about the sensor (the paper's ranges)."""
+
+    enabled: bool = True
+    rotation_deg: float = 10.0
+    translation_m: float = 3.5
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Where training pairs come from: twin sequences and, where the shared data exists,
+    twin replays of KITTI tracking sequences."""
+
+    twin_sequences: tuple[str, ...] = ("00", "01", "02", "03", "04", "05", "06", "07")
+    tracking_replay: tuple[str, ...] = ()
+    frames_per_sequence: int = 200
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class ScheduleConfig:
+    """Adam with the paper's step schedule; epochs are measured in passes over the pairs."""
+
+    batch_size: int = 4
+    lr: float = 1e-5
+    lr_constant_epochs: int = 21
+    lr_halve_every_epochs: int = 10
+    epochs: int = 52
+    max_steps: int | None = None
+    weight_decay: float = 4e-4
+    betas: tuple[float, float] = (0.9, 0.999)
+    grad_clip_norm: float = 10.0
+
+    def lr_at(self, progress: float) -> float:
+        """Learning rate at training progress in [0, 1] (fraction of ``epochs``)."""
+        epoch = progress * self.epochs
+        if epoch < self.lr_constant_epochs:
+            return self.lr
+        halvings = 1 + int((epoch - self.lr_constant_epochs) // self.lr_halve_every_epochs)
+        return self.lr * 0.5**halvings
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    seed: int = 0
+    log_every: int = 1
+    checkpoint_every: int = 50
+    num_threads: int = 0  # 0: leave torch's default
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run needs; written to ``RUN_DIR/config.yaml``."""
+
+    name: str = "run"
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    grid: GridSpec = field(default_factory=GridSpec)
+    data: DataConfig = field(default_factory=DataConfig)
+    blur: BlurConfig = field(default_factory=BlurConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+
+def load_train_config(path: str | Path) -> TrainConfig:
+    """Read a YAML config strictly (unknown keys anywhere are errors naming the key)."""
+    from flowcore.errors import DataFormatError
+
+    data = load_yaml(path)
+    try:
+        return from_dict(TrainConfig, data)
+    except (TypeError, ValueError) as exc:
+        raise DataFormatError(path, str(exc)) from None
+
+
+def train_config_to_dict(config: TrainConfig) -> dict[str, Any]:
+    return to_dict(config)
+
+
+def save_train_config(config: TrainConfig, path: str | Path) -> None:
+    dump_yaml(train_config_to_dict(config), path)
+
+
+def shipped_config_path(name: str) -> Path:
+    """Path of a config shipped with the package, e.g. ``shipped_config_path("id3")``."""
+    from flowcore.paths import PACKAGE_DIR
+
+    p = PACKAGE_DIR / "configs" / f"{name}.yaml"
+    if not p.is_file():
+        raise FileNotFoundError(p)
+    return p

@@ -1,0 +1,174 @@
+"""The training loop behind ``flowviz train`` (single process, or DDP under torchrun).
+
+Reproducibility: every random choice of step ``s`` on rank ``r`` (which pairs, which
+augmentation) comes from a generator seeded with ``(seed, s, r)``, and the Adam state is in
+the checkpoint, so a run resumed from its checkpoint after a kill gives the same weights as an
+uninterrupted run of the same seed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.nn.parallel import DistributedDataParallel
+
+from flowcore.errors import FlowvizError
+from flowcore.fileio import atomic_write_text
+from flowcore.losses import compute_losses
+from flowcore.model import build_model
+from flowcore.train.blur import blur_layers
+from flowcore.train.checkpoint import load_checkpoint, save_checkpoint
+from flowcore.train.config import TrainConfig, save_train_config
+from flowcore.train.data import PairSource
+from flowcore.train.distributed import DistInfo, barrier, device_for, init_distributed, shutdown
+
+LATEST = "checkpoint.pt"
+FINAL = "final.pt"
+LOG = "train_log.jsonl"
+
+
+@dataclass(frozen=True)
+class TrainSummary:
+    out_dir: Path
+    steps_done: int
+    total_steps: int
+    final_checkpoint: Path | None
+    last_terms: dict[str, float]
+
+
+def total_steps_for(config: TrainConfig, n_pairs: int, world_size: int, steps: int | None) -> int:
+    """``--steps`` beats ``schedule.max_steps`` beats the paper's epochs over the pairs."""
+    if steps is not None:
+        return int(steps)
+    if config.schedule.max_steps is not None:
+        return int(config.schedule.max_steps)
+    per_step = config.schedule.batch_size * world_size
+    return config.schedule.epochs * max(1, math.ceil(n_pairs / per_step))
+
+
+def train(
+    config: TrainConfig,
+    out_dir: str | Path,
+    *,
+    steps: int | None = None,
+    device: str = "cpu",
+    resume: bool = False,
+    progress: bool = True,
+    source: PairSource | None = None,
+) -> TrainSummary:
+    """Train per ``config`` into ``out_dir``; see the module docstring for the guarantees."""
+    out_dir = Path(out_dir)
+    info = init_distributed(device)
+    try:
+        return _train(config, out_dir, info, steps=steps, device=device, resume=resume, progress=progress, source=source)
+    finally:
+        shutdown(info)
+
+
+def _train(config, out_dir, info: DistInfo, *, steps, device, resume, progress, source) -> TrainSummary:
+    dev = device_for(device, info)
+    if config.run.num_threads > 0:
+        torch.set_num_threads(config.run.num_threads)
+    torch.manual_seed(config.run.seed)  # identical initial weights on every rank
+    source = source or PairSource(config.data, config.grid, augment=config.augment)
+    total = total_steps_for(config, len(source), info.world_size, steps)
+
+    model = build_model(config.model).to(dev)
+    opt = torch.optim.Adam(
+        model.parameters(), lr=config.schedule.lr, betas=tuple(config.schedule.betas),
+        weight_decay=config.schedule.weight_decay,
+    )
+    start = 0
+    ckpt_path = out_dir / LATEST
+    if resume and ckpt_path.is_file():
+        ckpt = load_checkpoint(ckpt_path, expect_model=config.model)
+        model.load_state_dict(ckpt.model_state)
+        opt.load_state_dict(ckpt.extra["optimizer"])
+        start = int(ckpt.extra["step"])
+    elif resume and info.is_main:
+        print(f"flowviz train: no checkpoint in {out_dir}, starting from step 0", file=sys.stderr)
+    net = DistributedDataParallel(model) if info.enabled else model
+
+    if info.is_main:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        save_train_config(config, out_dir / "config.yaml")
+        _truncate_log(out_dir / LOG, keep_below=start)
+    barrier(info)
+
+    bar = None
+    if progress and info.is_main:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, initial=start, desc=f"train {config.name}", unit="step", file=sys.stderr)
+    last_terms: dict[str, float] = {}
+    skipped = 0
+    for step in range(start, total):
+        t0 = time.perf_counter()
+        frac = step / max(1, total)
+        lr = config.schedule.lr_at(frac)
+        for g in opt.param_groups:
+            g["lr"] = lr
+        sigma = config.blur.sigma_at(frac)
+        batch = source.batch(step, batch_size=config.schedule.batch_size, rank=info.rank, world_size=info.world_size, seed=config.run.seed)
+        g1, g2, occ1, occ2 = (t.to(dev) for t in batch)
+        g1b, g2b = blur_layers(g1, sigma), blur_layers(g2, sigma)
+        net.train()
+        flows_fw = net(g1b, g2b)
+        flows_bw = net(g2b, g1b)
+        result = compute_losses(
+            g1b, g2b, flows_fw, flows_bw, occupancy_1=occ1, occupancy_2=occ2, config=config.loss, spec=config.grid
+        )
+        opt.zero_grad(set_to_none=True)
+        if not torch.isfinite(result.total):
+            skipped += 1  # a non-finite loss never reaches the weights
+            if skipped > 10:
+                raise FlowvizError(f"training diverged: non-finite loss at {skipped} steps (last step {step})")
+            continue
+        result.total.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), config.schedule.grad_clip_norm)
+        opt.step()
+        last_terms = {k: float(v.detach()) for k, v in result.terms.items()}
+        done = step + 1
+        if info.is_main:
+            if done % config.run.log_every == 0 or done == total:
+                rec = {"step": done, "loss": float(result.total.detach()), **last_terms, "lr": lr, "blur_sigma_cells": sigma,
+                       "step_s": round(time.perf_counter() - t0, 4)}
+                with open(out_dir / LOG, "a") as f:
+                    f.write(json.dumps(rec) + "\n")
+            if done % config.run.checkpoint_every == 0 or done == total:
+                save_checkpoint(ckpt_path, model, config.model, optimizer=opt.state_dict(), step=done, name=config.name)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{float(result.total.detach()):.4f}")
+    final = None
+    if info.is_main:
+        final = save_checkpoint(out_dir / FINAL, model, config.model, step=total, name=config.name)
+        if bar is not None:
+            bar.close()
+    barrier(info)
+    return TrainSummary(out_dir, total - start, total, final, last_terms)
+
+
+def _truncate_log(path: Path, *, keep_below: int) -> None:
+    """On resume, drop log lines of steps that will be run again (a kill may leave extras)."""
+    if not path.exists():
+        return
+    kept = []
+    for line in path.read_text().splitlines():
+        try:
+            if json.loads(line)["step"] <= keep_below:
+                kept.append(line)
+        except (ValueError, KeyError):
+            continue  # a line cut by a kill
+    atomic_write_text(path, "".join(k + "\n" for k in kept))
+
+
+def seeded_rng(seed: int, step: int, rank: int) -> np.random.Generator:
+    return np.random.default_rng([seed, step, rank])
