@@ -83,8 +83,11 @@ class Frame:
         boxes: labelled boxes in the lidar frame (may be empty).
         timestamp_s: seconds since the sequence start.
         image: (H, W, 3) uint8 RGB left colour camera image, if any.
-        P2: (3, 4) float64 projection matrix of the rectified left colour camera, if any.
-        T_cam2_from_lidar: (4, 4) float64, if an image is present (rectified camera 2 frame).
+        P2: (3, 4) float64 KITTI projection matrix of the left colour camera, if any. As in
+            KITTI it projects points given in the RECTIFIED CAMERA 0 frame (its 4th column
+            holds camera 2's baseline).
+        T_cam2_from_lidar: (4, 4) float64, if an image is present: into camera 2's own frame
+            (baseline applied); project such points with ``P2[:, :3]``, not ``P2``.
         gt: ground truth (twin only).
     """
 

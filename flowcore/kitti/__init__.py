@@ -1,0 +1,39 @@
+"""KITTI odometry and tracking: file formats (:mod:`.formats`) and sequences."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from flowcore.errors import SequenceNotFoundError
+from flowcore.frame import Sequence
+from flowcore.kitti._layout import normalise_seq, require_root
+from flowcore.kitti.odometry import KittiOdometrySequence
+from flowcore.kitti.tracking import KittiTrackingSequence
+
+__all__ = ["KittiOdometrySequence", "KittiTrackingSequence", "open_kitti"]
+
+
+def open_kitti(root: str | Path, seq: str | int) -> Sequence:
+    """The sequence ``seq`` of a KITTI root in odometry (``sequences/``) or tracking
+    (``training/``) layout.
+
+    When a root has both, the layout that has the sequence wins, odometry first.
+
+    Raises:
+        SequenceNotFoundError: the root is missing or a file, has neither layout, or lacks
+            the sequence.
+    """
+    r = require_root(root)
+    is_odometry = (r / "sequences").is_dir()
+    is_tracking = (r / "training").is_dir()
+    if is_odometry and (r / "sequences" / normalise_seq(seq, width=2)).is_dir():
+        return KittiOdometrySequence(r, seq)
+    if is_tracking and (r / "training" / "oxts" / f"{normalise_seq(seq, width=4)}.txt").is_file():
+        return KittiTrackingSequence(r, seq)
+    if is_odometry:
+        return KittiOdometrySequence(r, seq)  # raises, listing the sequences there are
+    if is_tracking:
+        return KittiTrackingSequence(r, seq)
+    raise SequenceNotFoundError(
+        f"{r}: not a KITTI root (expected sequences/ for odometry or training/ for tracking)"
+    )

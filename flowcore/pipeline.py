@@ -1,0 +1,202 @@
+"""One entry point for everything shown about a frame pair (DESIGN.md "The shape").
+
+``FlowPipeline.run(frame_1, frame_2)`` grids both scans, runs the network in both
+directions, fits the rigid motion, derives the masks, propagates the boxes and scores the
+pair; the app, ``flowviz eval`` and the examples all read the one :class:`PairResult` it
+returns and never recompute pieces of it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from flowcore.eval.box_iou import tracking_iou
+from flowcore.eval.flow_metrics import flow_metrics
+from flowcore.eval.propagation import propagate_boxes
+from flowcore.eval.trajectory import se2_to_se3
+from flowcore.frame import Boxes, Frame
+from flowcore.grid import GridConfig, GridMap, compute_grid, normalise_layers
+from flowcore.grid.gt import rasterise_gt
+from flowcore.grid.spec import GridSpec
+from flowcore.losses import LossConfig, analyse_pair, compute_losses
+from flowcore.model import ModelConfig, build_model, upsample_flow
+
+
+@dataclass(frozen=True)
+class PairResult:
+    """Everything about the pair (frame_1 -> frame_2). Arrays are numpy, grids (H, W).
+
+    Flows are (2, H, W) in cells (channel 0 along columns, 1 along rows), sampled at frame-1
+    cells (``flow_fw`` = f_{2<-1}) or frame-2 cells (``flow_bw`` = f_{1<-2}). Masks are (H, W)
+    in [0, 1] with 1 = visible / static. ``T_2_from_1`` is the fitted rigid motion (metres).
+    """
+
+    index_1: int
+    index_2: int
+    spec: GridSpec
+    grid_1: GridMap
+    grid_2: GridMap
+    occupancy_1: np.ndarray
+    flow_fw: np.ndarray
+    flow_bw: np.ndarray
+    motion_flow: np.ndarray
+    compensated_flow: np.ndarray
+    occlusion_mask: np.ndarray
+    motion_mask: np.ndarray
+    spatial_mask: np.ndarray
+    T_2_from_1: np.ndarray
+    boxes_last: Boxes
+    boxes_current: Boxes
+    boxes_propagated: Boxes
+    losses: dict[str, float]
+    metrics: dict[str, float | None]
+    timings_ms: dict[str, float]
+    gt_flow: np.ndarray | None = None
+    gt_moving_mask: np.ndarray | None = None
+    gt_valid: np.ndarray | None = None
+
+    def views(self) -> dict[str, np.ndarray]:
+        """Name -> array of every 2D view the app shows (flows (2,H,W), masks and layers (H,W))."""
+        out: dict[str, np.ndarray] = {
+            "scene_flow": self.flow_fw,
+            "motion_flow": self.motion_flow,
+            "compensated_flow": self.compensated_flow,
+            "occlusion_mask": self.occlusion_mask,
+            "motion_mask": self.motion_mask,
+            "spatial_mask": self.spatial_mask,
+        }
+        for name, layer in zip(self.grid_2.layer_names, self.grid_2.layers):
+            out[name] = layer
+        if self.gt_flow is not None:
+            out["gt_flow"] = self.gt_flow
+        return out
+
+
+@dataclass
+class FlowPipeline:
+    """The model with the settings needed to turn two frames into a :class:`PairResult`.
+
+    ``loss_config`` holds the loss weights (the app's sliders); it changes the reported
+    per-term losses, never the flow.
+    """
+
+    model: torch.nn.Module
+    model_config: ModelConfig
+    loss_config: LossConfig = field(default_factory=LossConfig)
+    spec: GridSpec = field(default_factory=GridSpec)
+    grid_config: GridConfig = field(default_factory=GridConfig)
+    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
+    checkpoint_path: Path | None = None
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path | None = None, **kwargs) -> FlowPipeline:
+        """Load ``path``, or the shipped default checkpoint when None (no download)."""
+        from flowcore.train.checkpoint import load_model
+        from flowcore.train.default import default_checkpoint_path
+
+        path = Path(path) if path is not None else default_checkpoint_path()
+        model, ckpt = load_model(path)
+        extra = ckpt.extra
+        if "loss_config" in extra and "loss_config" not in kwargs:
+            from flowcore.config_io import from_dict
+
+            kwargs["loss_config"] = from_dict(LossConfig, extra["loss_config"])
+        return cls(model=model, model_config=ckpt.model_config, checkpoint_path=path, **kwargs)
+
+    @classmethod
+    def untrained(cls, model_config: ModelConfig | None = None, *, seed: int = 0, **kwargs) -> FlowPipeline:
+        cfg = model_config or ModelConfig()
+        torch.manual_seed(seed)
+        return cls(model=build_model(cfg).eval(), model_config=cfg, **kwargs)
+
+    def with_loss_config(self, loss_config: LossConfig) -> FlowPipeline:
+        return replace(self, loss_config=loss_config)
+
+    # -- stages ------------------------------------------------------------------------
+    def grids(self, frame: Frame) -> GridMap:
+        return compute_grid(frame.points_lidar, self.spec, config=self.grid_config)
+
+    def tensors(self, grid: GridMap) -> tuple[torch.Tensor, torch.Tensor]:
+        """GridMap -> network input (1, C, H, W) and occupancy (1, 1, H, W), on the device."""
+        x = torch.from_numpy(normalise_layers(grid)).unsqueeze(0).to(self.device)
+        occ = torch.from_numpy((grid.layers[0] > 0).astype(np.float32))[None, None].to(self.device)
+        return x, occ
+
+    @torch.inference_mode()
+    def infer(self, x1: torch.Tensor, x2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Full-resolution forward and backward flow (B, 2, H, W) in cells."""
+        size = x1.shape[-2:]
+        b = x1.shape[0]
+        flows = self.model(torch.cat([x1, x2]), torch.cat([x2, x1]))  # both directions, one batch
+        full = upsample_flow(flows[0], size)
+        return full[:b], full[b:]
+
+    def run(self, frame_1: Frame, frame_2: Frame) -> PairResult:
+        t = {}
+        t0 = time.perf_counter()
+        g1, g2 = self.grids(frame_1), self.grids(frame_2)
+        t["grid"] = _ms(t0)
+        x1, occ1 = self.tensors(g1)
+        x2, occ2 = self.tensors(g2)
+        t0 = time.perf_counter()
+        fw, bw = self.infer(x1, x2)
+        t["inference"] = _ms(t0)
+        t0 = time.perf_counter()
+        result = self._analyse(frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, bw)
+        t["analysis"] = _ms(t0)
+        return replace(result, timings_ms={**t, "total": sum(t.values())})
+
+    @torch.inference_mode()
+    def _analyse(self, frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, bw) -> PairResult:
+        a = analyse_pair(x1, x2, fw, bw, occupancy_1=occ1, occupancy_2=occ2, config=self.loss_config, spec=self.spec)
+        losses = compute_losses(x1, x2, [fw], [bw], occupancy_1=occ1, occupancy_2=occ2, config=self.loss_config, spec=self.spec)
+        flow_fw = fw[0].cpu().numpy()
+        motion = a.motion_flow_fw[0].cpu().numpy()
+        R = a.R_fw[0].cpu().numpy().astype(np.float64)
+        tvec = a.t_fw[0].cpu().numpy().astype(np.float64)
+        T_2_from_1 = se2_to_se3(R, tvec)
+        occ = occ1[0, 0].cpu().numpy() > 0
+        yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+        boxes_prop = propagate_boxes(frame_1.boxes, flow_fw, occ, self.spec, yaw_delta_rad=yaw)
+        metrics: dict[str, float | None] = {}
+        iou, _ = tracking_iou(boxes_prop, frame_2.boxes)
+        metrics["iou_pct"] = None if iou is None else 100.0 * iou
+        gt_flow = gt_moving = gt_valid = None
+        if frame_1.gt is not None:
+            gt = rasterise_gt(frame_1, frame_2, self.spec)
+            gt_flow, gt_moving, gt_valid = gt.flow, gt.moving_mask, gt.valid
+            metrics.update(flow_metrics(flow_fw, a.masks["motion_fw"][0, 0].cpu().numpy(), gt_flow, gt_moving, gt_valid, cell_m=self.spec.cell_m))
+        return PairResult(
+            index_1=frame_1.index,
+            index_2=frame_2.index,
+            spec=self.spec,
+            grid_1=g1,
+            grid_2=g2,
+            occupancy_1=occ,
+            flow_fw=flow_fw,
+            flow_bw=bw[0].cpu().numpy(),
+            motion_flow=motion,
+            compensated_flow=flow_fw - motion,
+            occlusion_mask=a.masks["occlusion_fw"][0, 0].cpu().numpy(),
+            motion_mask=a.masks["motion_fw"][0, 0].cpu().numpy(),
+            spatial_mask=a.masks["spatial_fw"][0, 0].cpu().numpy(),
+            T_2_from_1=T_2_from_1,
+            boxes_last=frame_1.boxes,
+            boxes_current=frame_2.boxes,
+            boxes_propagated=boxes_prop,
+            losses={k: float(v) for k, v in losses.terms.items()} | {"total": float(losses.total)},
+            metrics=metrics,
+            timings_ms={},
+            gt_flow=gt_flow,
+            gt_moving_mask=gt_moving,
+            gt_valid=gt_valid,
+        )
+
+
+def _ms(t0: float) -> float:
+    return round(1000.0 * (time.perf_counter() - t0), 2)
