@@ -15,21 +15,19 @@ from flowcore.conventions import LIDAR_HEIGHT_M
 
 @dataclass(frozen=True)
 class GroundConfig:
-    """Ground height estimate (docs/grid.md, "Ground").
+    """Ground height estimate (docs/grid.md, "Ground"; :mod:`flowcore.grid.ground`).
 
     Attributes:
         method: ``"tiles"``: a robust low percentile of the per-cell minimum z in square
-            tiles, checked against a slope limit and its neighbours, bilinearly interpolated
-            to cells (handles slopes and a tilted sensor); ``"flat"``: a plane at
-            ``-sensor_height_m`` in the lidar frame.
-        sensor_height_m: sensor height above the road; the prior ground is z = -this.
+            tiles, held to a plane fitted to the tiles near it, interpolated to cells
+            (handles slopes and a pitching car); ``"flat"``: the plane z = -sensor_height_m.
+        sensor_height_m: sensor height above the road; the first plane is z = -this.
         tile_m: tile side in metres (rounded to whole cells).
         percentile: percentile (0-100) of the occupied cells' minimum z taken per tile.
-        min_cells: occupied cells a tile needs for its own estimate; others are filled from
-            their neighbours, then from the prior.
-        max_slope: largest ground slope (rise / run) allowed from the sensor's footprint out
-            and between neighbouring tiles.
-        slack_m: height tolerance added to every slope bound (sensor pitch, curbs, noise).
+        min_cells: occupied cells a tile needs for an estimate of its own.
+        bands_m: the narrowing height bands around the current plane from which the next
+            plane is fitted; tiles within the last one keep their own estimate.
+        max_slope: largest slope (rise / run) of the fitted plane.
     """
 
     method: Literal["tiles", "flat"] = "tiles"
@@ -37,15 +35,17 @@ class GroundConfig:
     tile_m: float = 3.0
     percentile: float = 10.0
     min_cells: int = 8
-    max_slope: float = 0.15
-    slack_m: float = 0.3
+    bands_m: tuple[float, ...] = (1.0, 0.5, 0.3)
+    max_slope: float = 0.1
 
     def __post_init__(self) -> None:
         if self.method not in ("tiles", "flat"):
             raise ValueError(f"GroundConfig.method must be 'tiles' or 'flat', got {self.method!r}")
         if not (0.0 <= self.percentile <= 100.0):
             raise ValueError(f"GroundConfig.percentile must be in [0, 100], got {self.percentile}")
-        if self.tile_m <= 0 or self.min_cells < 1 or self.max_slope < 0 or self.slack_m < 0:
+        if not self.bands_m or min(self.bands_m) <= 0:
+            raise ValueError(f"GroundConfig.bands_m must be positive, got {self.bands_m}")
+        if self.tile_m <= 0 or self.min_cells < 1 or self.max_slope < 0:
             raise ValueError(f"invalid GroundConfig {self}")
 
 
@@ -54,15 +54,17 @@ class ShadowConfig:
     """Polar ray casting of the shadow layer (docs/grid.md, "Shadow").
 
     Attributes:
-        azimuth_bins: rays are grouped into this many equal azimuth sectors. 1800 (0.2 deg)
-            is about the HDL-64E's horizontal step (~0.19 deg at 10 Hz) and the width of a
-            0.15 m cell at 43 m, the grid's corner range.
+        azimuth_bins: rays are grouped into this many equal azimuth sectors. 1200 (0.3 deg)
+            is the width of a 0.15 m cell at 29 m (the grid's inscribed radius) and holds
+            ~1.6 returns per laser of the HDL-64E (~0.19 deg steps at 10 Hz). Every cell
+            takes all sectors its square covers, so finer sectors only make rays thinner;
+            coarser ones widen them at the far corners (2 cells at 42 m for 600).
         range_bin_m: radial step of the sweep; ``None`` = the cell size.
         min_range_m: rays to points closer than this (horizontally) are ignored: their
             slope z / r is ill-conditioned and they lie on the ego vehicle.
     """
 
-    azimuth_bins: int = 1800
+    azimuth_bins: int = 1200
     range_bin_m: float | None = None
     min_range_m: float = 1.0
 
@@ -87,7 +89,7 @@ class NormaliseConfig:
 
     Attributes:
         count_ref: reflection count mapped to 1 by ``log1p(count) / log1p(count_ref)``
-            (counts are heavy-tailed: near the sensor a cell holds tens of points, at 40 m one).
+            (counts are heavy-tailed: next to the car a cell holds hundreds of points, at 40 m one).
         height_scale_m: heights above ground are divided by this (then clipped to [-1, 1]).
         shadow_scale_m: shadow heights are encoded as ``observed * (1 - h / scale)``,
             clipped to [0, 1]: 1 = seen free down to the ground, 0 = never seen.

@@ -69,6 +69,38 @@ class GridSpec:
         inside = (row >= 0) & (row < self.size) & (col >= 0) & (col < self.size)
         return row, col, inside
 
+    def xy_to_flat_index(
+        self, x_lidar: np.ndarray, y_lidar: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Per-scan cell lookup: (N,) x and (N,) y in metres -> (N,) flat index and (N,) inside.
+
+        The flat index is ``row * size + col`` of exactly the cells of :meth:`xy_to_index`
+        (``floor(c + 0.5)`` of the continuous coordinate is ``floor((half - y) / cell)``),
+        without stacking the inputs and with in-place arithmetic: the grid map runs this per
+        frame on ~122k points. It works in float64 even for float32 scans: KITTI stores
+        millimetres, so with 0.15 m cells ~0.7 % of the points lie exactly on a cell
+        boundary, and float32 arithmetic puts many of those in the neighbouring cell.
+        Indices of points outside the grid are meaningless; select them with ``inside``.
+        """
+        x = np.asarray(x_lidar)
+        y = np.asarray(y_lidar)
+        if x.shape != y.shape or x.ndim != 1:
+            raise ValueError(f"expected (N,) x and (N,) y, got {x.shape} and {y.shape}")
+        f64 = np.float64
+        n = self.size
+        col = np.subtract(f64(self.half_m), y, dtype=f64)
+        col /= f64(self.cell_m)
+        np.floor(col, out=col)
+        row = np.subtract(f64(self.half_m), x, dtype=f64)
+        row /= f64(self.cell_m)
+        np.floor(row, out=row)
+        inside = (col >= 0) & (col < n) & (row >= 0) & (row < n)
+        # row * n + col of an in-grid cell is an integer below 2**53: exact in float64
+        row *= n
+        row += col
+        with np.errstate(invalid="ignore"):  # NaN / far points: not inside, index unused
+            return row.astype(np.int64), inside
+
     def cell_centres_xy(self) -> np.ndarray:
         """(H, W, 2) metric x, y of every cell centre."""
         r, c = np.meshgrid(np.arange(self.size), np.arange(self.size), indexing="ij")
