@@ -9,22 +9,22 @@ returns and never recompute pieces of it.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from flowcore.eval.box_iou import tracking_iou
-from flowcore.eval.flow_metrics import flow_metrics
-from flowcore.eval.propagation import propagate_boxes
+from flowcore.eval.flow_metrics import flow_errors, moving_iou
+from flowcore.eval.propagation import propagate_boxes, tracking_iou
 from flowcore.eval.trajectory import se2_to_se3
 from flowcore.frame import Boxes, Frame
 from flowcore.grid import GridConfig, GridMap, compute_grid, normalise_layers
 from flowcore.grid.gt import rasterise_gt
 from flowcore.grid.spec import GridSpec
-from flowcore.losses import LossConfig, analyse_pair, compute_losses
-from flowcore.model import ModelConfig, build_model, upsample_flow
+from flowcore.losses import LossConfig, analyse_pair, upsample_flow
+from flowcore.model import ModelConfig, build_model
 
 
 @dataclass(frozen=True)
@@ -75,6 +75,24 @@ class PairResult:
         if self.gt_flow is not None:
             out["gt_flow"] = self.gt_flow
         return out
+
+
+@dataclass(frozen=True)
+class PairInputs:
+    """What a flow method may look at: both frames, their grids and the network inputs
+    (1, C, H, W)."""
+
+    frame_1: Frame
+    frame_2: Frame
+    grid_1: GridMap
+    grid_2: GridMap
+    x1: torch.Tensor
+    x2: torch.Tensor
+    spec: GridSpec
+
+
+# A flow method: inputs -> (flow_2_from_1, flow_1_from_2), each (1, 2, H, W) in cells.
+FlowFn = Callable[[PairInputs], tuple[torch.Tensor, torch.Tensor]]
 
 
 @dataclass
@@ -136,25 +154,38 @@ class FlowPipeline:
         full = upsample_flow(flows[0], size)
         return full[:b], full[b:]
 
-    def run(self, frame_1: Frame, frame_2: Frame) -> PairResult:
-        t = {}
+    def run(
+        self,
+        frame_1: Frame,
+        frame_2: Frame,
+        *,
+        grids: tuple[GridMap, GridMap] | None = None,
+        flow_fn: FlowFn | None = None,
+    ) -> PairResult:
+        """The pair's result. ``grids`` reuses already computed grid maps of the two frames;
+        ``flow_fn`` replaces the network (baselines, ground truth) and gets the same
+        analysis, so every method is scored the same way."""
+        t: dict[str, float] = {}
         t0 = time.perf_counter()
-        g1, g2 = self.grids(frame_1), self.grids(frame_2)
-        t["grid"] = _ms(t0)
+        g1, g2 = grids if grids is not None else (self.grids(frame_1), self.grids(frame_2))
+        t["grid"] = _ms(t0) if grids is None else 0.0
         x1, occ1 = self.tensors(g1)
         x2, occ2 = self.tensors(g2)
         t0 = time.perf_counter()
-        fw, bw = self.infer(x1, x2)
+        if flow_fn is None:
+            fw, bw = self.infer(x1, x2)
+        else:
+            fw, bw = flow_fn(PairInputs(frame_1, frame_2, g1, g2, x1, x2, self.spec))
+            fw, bw = fw.to(x1), bw.to(x1)
         t["inference"] = _ms(t0)
         t0 = time.perf_counter()
         result = self._analyse(frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, bw)
         t["analysis"] = _ms(t0)
-        return replace(result, timings_ms={**t, "total": sum(t.values())})
+        return replace(result, timings_ms={**t, "total": round(sum(t.values()), 2)})
 
     @torch.inference_mode()
     def _analyse(self, frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, bw) -> PairResult:
         a = analyse_pair(x1, x2, fw, bw, occupancy_1=occ1, occupancy_2=occ2, config=self.loss_config, spec=self.spec)
-        losses = compute_losses(x1, x2, [fw], [bw], occupancy_1=occ1, occupancy_2=occ2, config=self.loss_config, spec=self.spec)
         flow_fw = fw[0].cpu().numpy()
         motion = a.motion_flow_fw[0].cpu().numpy()
         R = a.R_fw[0].cpu().numpy().astype(np.float64)
@@ -170,7 +201,9 @@ class FlowPipeline:
         if frame_1.gt is not None:
             gt = rasterise_gt(frame_1, frame_2, self.spec)
             gt_flow, gt_moving, gt_valid = gt.flow, gt.moving_mask, gt.valid
-            metrics.update(flow_metrics(flow_fw, a.masks["motion_fw"][0, 0].cpu().numpy(), gt_flow, gt_moving, gt_valid, cell_m=self.spec.cell_m))
+            metrics.update(flow_errors(flow_fw, gt_flow, gt_valid, gt_moving, cell_m=self.spec.cell_m).as_dict())
+            m_iou = moving_iou(a.masks["motion_fw"][0, 0].cpu().numpy(), gt_moving, gt_valid)
+            metrics["moving_iou_pct"] = None if m_iou is None else 100.0 * m_iou
         return PairResult(
             index_1=frame_1.index,
             index_2=frame_2.index,
@@ -189,7 +222,7 @@ class FlowPipeline:
             boxes_last=frame_1.boxes,
             boxes_current=frame_2.boxes,
             boxes_propagated=boxes_prop,
-            losses={k: float(v) for k, v in losses.terms.items()} | {"total": float(losses.total)},
+            losses={k: float(v) for k, v in a.terms.items()} | {"total": float(a.total)},
             metrics=metrics,
             timings_ms={},
             gt_flow=gt_flow,

@@ -1,34 +1,63 @@
 """Pair augmentation (paper Section V-B): a random rotation in [-10, 10] deg and translation
-in [-3.5, 3.5] m, applied to the points of both scans before gridding.
+in [-3.5, 3.5] m, the same for both grids of a pair.
 
-Gridding after the transform is exact (no resampling of sparse layers). The same SE(2)
-``A`` is applied to both scans: scan k becomes ``A @ p_k``, so the pair's relative motion
-becomes ``A T_2_from_1 A^-1`` — the direction of travel rotates, which is what balances the
-mostly-forward motion of KITTI — and the sensor moves off the grid centre by the translation.
+Both parts are exact: the rotation turns the points of both scans about the sensor before
+gridding (so the shadow layer's rays still start at the sensor), the translation shifts both
+finished grids by a whole number of cells (zero fill: nothing was observed there). A pair
+with relative motion T then shows ``A T A^-1`` — the direction of travel turns, which is
+what balances KITTI's mostly forward motion.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from flowcore.conventions import se3_from_xyz_rpy, transform_points
 from flowcore.train.config import AugmentConfig
 
 
-def sample_augmentation(rng: np.random.Generator, config: AugmentConfig) -> np.ndarray:
-    """A (4, 4) planar rigid transform drawn from the configured ranges (identity if disabled)."""
+@dataclass(frozen=True)
+class PairAugmentation:
+    """Rotation about the sensor (rad, counter-clockwise about z) and grid shift in cells."""
+
+    yaw_rad: float = 0.0
+    shift_rows: int = 0
+    shift_cols: int = 0
+
+
+def sample_augmentation(rng: np.random.Generator, config: AugmentConfig, *, cell_m: float) -> PairAugmentation:
+    """Draw one augmentation from the configured ranges (identity when disabled)."""
     if not config.enabled:
-        return np.eye(4)
-    yaw = np.deg2rad(rng.uniform(-config.rotation_deg, config.rotation_deg))
+        return PairAugmentation()
+    yaw = float(np.deg2rad(rng.uniform(-config.rotation_deg, config.rotation_deg)))
     tx, ty = rng.uniform(-config.translation_m, config.translation_m, size=2)
-    return se3_from_xyz_rpy(tx, ty, 0.0, 0.0, 0.0, yaw)
+    # rows run along -x, columns along -y (flowcore.conventions)
+    return PairAugmentation(yaw, int(round(-tx / cell_m)), int(round(-ty / cell_m)))
 
 
-def augment_points(points_lidar: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """(N, 4) points -> (N, 4) points moved by the planar transform A (intensity kept)."""
-    return transform_points(A, points_lidar).astype(np.float32, copy=False)
+def rotate_points(points_lidar: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """(N, 4) points turned by ``yaw_rad`` about the sensor's z axis (z, intensity kept)."""
+    if yaw_rad == 0.0:
+        return points_lidar
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    out = points_lidar.copy()
+    x, y = points_lidar[:, 0], points_lidar[:, 1]
+    out[:, 0] = c * x - s * y
+    out[:, 1] = s * x + c * y
+    return out
 
 
-def augmented_relative_motion(T_2_from_1: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """The pair's relative motion after augmenting both scans with A: A T A^-1."""
-    return A @ T_2_from_1 @ np.linalg.inv(A)
+def shift_grid(layers: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """(C, H, W) layers moved by (rows, cols) cells, zero-filled; content at (r, c) goes to
+    (r + rows, c + cols)."""
+    if rows == 0 and cols == 0:
+        return layers
+    out = np.zeros_like(layers)
+    h, w = layers.shape[-2:]
+    src_r = slice(max(0, -rows), min(h, h - rows))
+    dst_r = slice(max(0, rows), min(h, h + rows))
+    src_c = slice(max(0, -cols), min(w, w - cols))
+    dst_c = slice(max(0, cols), min(w, w + cols))
+    out[..., dst_r, dst_c] = layers[..., src_r, src_c]
+    return out
