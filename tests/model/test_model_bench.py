@@ -1,0 +1,55 @@
+"""Pieces of ``flowviz bench model`` that can be checked without timing the network."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from flowcore.bench import model as bench
+from flowcore.model import ModelConfig
+
+
+def test_table_configs_without_files_use_table_i_switches(tmp_path, monkeypatch):
+    monkeypatch.setattr(bench, "CONFIG_DIR", tmp_path)
+    configs, source = bench._table_configs()
+    assert configs["id1"] == configs["id2"] == configs["id3"] == ModelConfig()
+    assert configs["id4"] == ModelConfig(reduced_field=True)
+    assert configs["id5"] == ModelConfig(reduced_field=True, half_res=True)
+    assert all("no shipped config file" in s for s in source.values())
+
+
+def test_table_configs_read_the_model_section(tmp_path, monkeypatch):
+    monkeypatch.setattr(bench, "CONFIG_DIR", tmp_path)
+    (tmp_path / "id4.yaml").write_text("name: id4\nmodel:\n  width_mult: 0.5\n")
+    configs, source = bench._table_configs()
+    assert configs["id4"] == ModelConfig(width_mult=0.5, reduced_field=True)
+    assert source["id4"] == str(tmp_path / "id4.yaml")
+    (tmp_path / "id5.yaml").write_text("model:\n  widht: 0.5\n")
+    with pytest.raises(ValueError, match=r"id5.yaml.*widht"):
+        bench._table_configs()
+
+
+def test_interleaved_timing_counts_each_variant():
+    calls = {"a": 0, "b": 0}
+
+    def make(name):
+        def fn():
+            calls[name] += 1
+
+        return fn
+
+    out = bench._interleaved_ms({"a": (make("a"), 3), "b": (make("b"), 1)})
+    assert calls == {"a": 4, "b": 2}  # one warm-up each
+    assert set(out) == {"a", "b"} and out["a"]["min"] <= out["a"]["median"]
+
+
+def test_fallback_warp_loss_vanishes_for_the_true_shift():
+    # grid_2 holds grid_1's content one column to the right: flow_2_from_1 d_col = +1.
+    # Empty border columns, so that nothing leaves the grid.
+    g1 = torch.rand(1, 2, 12, 16)
+    g1[..., :2] = g1[..., -2:] = 0
+    g2 = torch.roll(g1, shifts=1, dims=-1)
+    fw = torch.zeros(1, 2, 3, 4)  # coarse level: up-sampled, values already in cells
+    fw[:, 0] = 1.0
+    assert bench._warp_l1(g1, g2, [fw], [-fw]) < 1e-5
+    assert bench._warp_l1(g1, g2, [fw * 0], [fw * 0]) > 0.1
