@@ -15,7 +15,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 from torch.nn.parallel import DistributedDataParallel
 
@@ -41,6 +40,8 @@ class TrainSummary:
     total_steps: int
     final_checkpoint: Path | None
     last_terms: dict[str, float]
+    initial_params_sha256: str = ""
+    final_params_sha256: str = ""
 
 
 def total_steps_for(config: TrainConfig, n_pairs: int, world_size: int, steps: int | None) -> int:
@@ -62,17 +63,22 @@ def train(
     resume: bool = False,
     progress: bool = True,
     source: PairSource | None = None,
+    stop_after: int | None = None,
 ) -> TrainSummary:
-    """Train per ``config`` into ``out_dir``; see the module docstring for the guarantees."""
+    """Train per ``config`` into ``out_dir``; see the module docstring for the guarantees.
+
+    ``stop_after`` ends this invocation after that many steps (checkpointed) without
+    changing the schedule, which is laid over the full step count; ``resume`` continues.
+    """
     out_dir = Path(out_dir)
     info = init_distributed(device)
     try:
-        return _train(config, out_dir, info, steps=steps, device=device, resume=resume, progress=progress, source=source)
+        return _train(config, out_dir, info, steps=steps, device=device, resume=resume, progress=progress, source=source, stop_after=stop_after)
     finally:
         shutdown(info)
 
 
-def _train(config, out_dir, info: DistInfo, *, steps, device, resume, progress, source) -> TrainSummary:
+def _train(config, out_dir, info: DistInfo, *, steps, device, resume, progress, source, stop_after=None) -> TrainSummary:
     dev = device_for(device, info)
     if config.run.num_threads > 0:
         torch.set_num_threads(config.run.num_threads)
@@ -109,7 +115,9 @@ def _train(config, out_dir, info: DistInfo, *, steps, device, resume, progress, 
         bar = tqdm(total=total, initial=start, desc=f"train {config.name}", unit="step", file=sys.stderr)
     last_terms: dict[str, float] = {}
     skipped = 0
-    for step in range(start, total):
+    initial_sha = parameter_sha256(model)
+    end = total if stop_after is None else min(total, start + stop_after)
+    for step in range(start, end):
         t0 = time.perf_counter()
         frac = step / max(1, total)
         lr = config.schedule.lr_at(frac)
@@ -126,7 +134,7 @@ def _train(config, out_dir, info: DistInfo, *, steps, device, resume, progress, 
             g1b, g2b, flows_fw, flows_bw, occupancy_1=occ1, occupancy_2=occ2, config=config.loss, spec=config.grid
         )
         opt.zero_grad(set_to_none=True)
-        if not torch.isfinite(result.total):
+        if not _all_finite(result.total, info):
             skipped += 1  # a non-finite loss never reaches the weights
             if skipped > 10:
                 raise FlowvizError(f"training diverged: non-finite loss at {skipped} steps (last step {step})")
@@ -142,18 +150,18 @@ def _train(config, out_dir, info: DistInfo, *, steps, device, resume, progress, 
                        "step_s": round(time.perf_counter() - t0, 4)}
                 with open(out_dir / LOG, "a") as f:
                     f.write(json.dumps(rec) + "\n")
-            if done % config.run.checkpoint_every == 0 or done == total:
+            if done % config.run.checkpoint_every == 0 or done in (total, end):
                 save_checkpoint(ckpt_path, model, config.model, optimizer=opt.state_dict(), step=done, name=config.name)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(loss=f"{float(result.total.detach()):.4f}")
     final = None
-    if info.is_main:
+    if info.is_main and end == total:
         final = save_checkpoint(out_dir / FINAL, model, config.model, step=total, name=config.name)
         if bar is not None:
             bar.close()
     barrier(info)
-    return TrainSummary(out_dir, total - start, total, final, last_terms)
+    return TrainSummary(out_dir, end - start, total, final, last_terms, initial_sha, parameter_sha256(model))
 
 
 def _truncate_log(path: Path, *, keep_below: int) -> None:
@@ -170,5 +178,21 @@ def _truncate_log(path: Path, *, keep_below: int) -> None:
     atomic_write_text(path, "".join(k + "\n" for k in kept))
 
 
-def seeded_rng(seed: int, step: int, rank: int) -> np.random.Generator:
-    return np.random.default_rng([seed, step, rank])
+def _all_finite(loss: torch.Tensor, info: DistInfo) -> bool:
+    """Whether the loss is finite on every rank (all ranks must skip a step together)."""
+    ok = torch.isfinite(loss.detach()).to(torch.float32).reshape(1)
+    if info.enabled:
+        import torch.distributed as dist
+
+        dist.all_reduce(ok, op=dist.ReduceOp.MIN)
+    return bool(ok.item() > 0)
+
+
+def parameter_sha256(model: torch.nn.Module) -> str:
+    """Hash of every parameter's bytes (identical weights <=> identical hash)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for p in model.parameters():
+        h.update(p.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
