@@ -1,0 +1,126 @@
+"""The sequences this server may serve, by id, and their (lazily opened) Sequence objects.
+
+Every sequence id a request names is looked up here before anything else happens, so no
+id reaches the file system unchecked: the ids are the served ``--seq`` plus, with a KITTI
+root, the sequence folders found there at start-up (names only; a folder is opened when a
+client first asks for it).
+"""
+
+from __future__ import annotations
+
+import re
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from flowcore.frame import Sequence
+
+SEQ_ID_PATTERN = r"^[A-Za-z0-9_-]{1,32}$"
+_SEQ_RE = re.compile(SEQ_ID_PATTERN)
+
+Opener = Callable[[str, Path | None], Sequence]
+
+
+class UnknownSequence(LookupError):
+    pass
+
+
+@dataclass(frozen=True)
+class CatalogueEntry:
+    seq: str
+    source: str  # "twin" | "kitti"
+
+
+def default_opener(seq: str, data_root: Path | None) -> Sequence:
+    from flowcore.sources import open_sequence
+
+    return open_sequence(seq, data_root)
+
+
+def discover_kitti_ids(root: Path) -> list[str]:
+    """Sequence ids of a KITTI odometry (``sequences/NN``) or tracking (``training/velodyne/NNNN``) root."""
+    ids: list[str] = []
+    for folder, width in ((root / "sequences", 2), (root / "training" / "velodyne", 4)):
+        if folder.is_dir():
+            ids += [
+                p.name
+                for p in folder.iterdir()
+                if p.is_dir() and p.name.isdigit() and len(p.name) == width
+            ]
+    return sorted(set(ids))
+
+
+class Catalogue:
+    def __init__(
+        self,
+        entries: list[CatalogueEntry],
+        *,
+        data_root: Path | None,
+        opener: Opener = default_opener,
+    ):
+        for e in entries:
+            if not _SEQ_RE.match(e.seq):
+                raise ValueError(f"sequence id {e.seq!r} does not match {SEQ_ID_PATTERN}")
+        self._entries = {e.seq: e for e in entries}
+        self.data_root = data_root
+        self._opener = opener
+        self._open: dict[str, Sequence] = {}
+        # Opening may take long (a twin is generated on first use); this lock only keeps two
+        # requests from opening the same sequence twice and never guards the app's state.
+        self._open_lock = threading.Lock()
+
+    @classmethod
+    def for_serve(
+        cls, seq: str, data_root: Path | None, *, opener: Opener = default_opener
+    ) -> Catalogue:
+        seq = normalise_seq_id(seq)
+        if data_root is None:
+            return cls([CatalogueEntry(seq, "twin")], data_root=None, opener=opener)
+        ids = discover_kitti_ids(Path(data_root))
+        if seq not in ids:
+            ids.append(seq)  # opening it reports what is wrong with the root or the id
+        return cls(
+            [CatalogueEntry(s, "kitti") for s in sorted(ids)],
+            data_root=Path(data_root),
+            opener=opener,
+        )
+
+    def ids(self) -> list[str]:
+        return list(self._entries)
+
+    def entry(self, seq: str) -> CatalogueEntry:
+        e = self._entries.get(seq) if isinstance(seq, str) else None
+        if e is None:
+            raise UnknownSequence(
+                f"unknown sequence {seq!r}; available: {', '.join(self._entries) or 'none'}"
+            )
+        return e
+
+    def __contains__(self, seq: object) -> bool:
+        return isinstance(seq, str) and seq in self._entries
+
+    def is_open(self, seq: str) -> bool:
+        return seq in self._open
+
+    def open(self, seq: str) -> Sequence:
+        self.entry(seq)
+        s = self._open.get(seq)
+        if s is not None:
+            return s
+        with self._open_lock:
+            s = self._open.get(seq)
+            if s is None:
+                s = self._opener(seq, self.data_root)
+                self._open[seq] = s
+        return s
+
+
+def normalise_seq_id(seq: str | int) -> str:
+    """KITTI-style ids: ``9`` -> ``"09"``; other ids unchanged (checked against the pattern)."""
+    s = str(seq).strip()
+    if s.isdigit() and len(s) < 2:
+        s = s.zfill(2)
+    if not _SEQ_RE.match(s):
+        raise ValueError(f"sequence id {s!r} does not match {SEQ_ID_PATTERN}")
+    return s

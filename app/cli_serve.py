@@ -1,0 +1,79 @@
+"""``flowviz serve --seq 09 [--data KITTI_ROOT] [--checkpoint CKPT] [--host 127.0.0.1]
+[--port 8000] [--viser-port 8080]`` (DESIGN.md command-line contract)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from app.config import ServeConfig
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seq", default="09", help="sequence id (the synthetic twin NN without --data)")
+    p.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        metavar="KITTI_ROOT",
+        help="KITTI odometry or tracking root",
+    )
+    p.add_argument(
+        "--checkpoint",
+        type=Path,
+        default=None,
+        metavar="CKPT",
+        help="model checkpoint (default: shipped)",
+    )
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="interface to bind (default 127.0.0.1: this machine only)",
+    )
+    p.add_argument("--port", type=_port, default=8000, help="REST API and dashboard port")
+    p.add_argument("--viser-port", type=_port, default=8080, help="3D viewer port")
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"port out of range 1..65535: {port}")
+    return port
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.bootstrap import build_state
+    from app.catalogue import normalise_seq_id
+    from app.server import serve
+
+    try:
+        seq = normalise_seq_id(args.seq)
+    except ValueError as exc:
+        print(f"flowviz serve: {exc}", file=sys.stderr)
+        return 2
+    if args.port == args.viser_port:
+        print(f"flowviz serve: --port and --viser-port are both {args.port}", file=sys.stderr)
+        return 2
+    config = ServeConfig(
+        seq=seq,
+        data_root=args.data,
+        checkpoint=args.checkpoint,
+        host=args.host,
+        port=args.port,
+        viser_port=args.viser_port,
+    )
+    if not config.is_loopback:
+        print(
+            f"flowviz serve: WARNING: binding {config.host}: the API (finetuning, saving checkpoints) is open to "
+            "every machine that can reach this one; there is no authentication",
+            file=sys.stderr,
+        )
+    print(f"flowviz serve: loading sequence {seq} and the model ...", file=sys.stderr)
+    state = build_state(
+        config
+    )  # FlowvizError (bad root, bad checkpoint) -> one-line message, exit 2
+    return serve(state, config)

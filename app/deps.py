@@ -1,0 +1,83 @@
+"""Typed dependencies: the shared state, and path parameters checked against what exists.
+
+A sequence id must match the id pattern (length-limited) and then be in the catalogue; a
+frame index must be an int in range; a view must be one of the fixed names. Only then does
+a request reach the state, so nothing a client types reaches the file system unchecked.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated
+
+from fastapi import Depends, HTTPException, Path, Request
+
+from app.catalogue import UnknownSequence
+from app.state import AppState, FrameOutOfRange
+from app.views import LEGENDS, VIEW_NAMES
+
+
+def get_state(request: Request) -> AppState:
+    return request.app.state.flowviz
+
+
+StateDep = Annotated[AppState, Depends(get_state)]
+
+SeqParam = Annotated[
+    str, Path(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_-]+$", description="sequence id")
+]
+FrameParam = Annotated[int, Path(ge=0, le=10_000_000, description="frame index")]
+ViewParam = Annotated[
+    str, Path(min_length=1, max_length=64, description="view name (see /api/sequences/{seq})")
+]
+LegendParam = Annotated[str, Path(min_length=1, max_length=32, description="legend name: flow")]
+
+
+@dataclass(frozen=True)
+class FrameRef:
+    seq: str
+    index: int
+
+
+def get_seq(seq: SeqParam, state: StateDep) -> str:
+    try:
+        state.catalogue.entry(seq)
+    except UnknownSequence as exc:
+        raise HTTPException(404, str(exc)) from None
+    return seq
+
+
+SeqDep = Annotated[str, Depends(get_seq)]
+
+
+def get_frame(seq: SeqDep, i: FrameParam, state: StateDep) -> FrameRef:
+    try:
+        state.check_frame(seq, i)
+    except FrameOutOfRange as exc:
+        raise HTTPException(404, str(exc)) from None
+    return FrameRef(seq, i)
+
+
+FrameDep = Annotated[FrameRef, Depends(get_frame)]
+
+
+def get_view(view: ViewParam) -> str:
+    if view not in VIEW_NAMES:
+        raise HTTPException(
+            404, f"unknown view {view[:64]!r}; views: {', '.join(sorted(VIEW_NAMES))}"
+        )
+    return view
+
+
+ViewDep = Annotated[str, Depends(get_view)]
+
+
+def get_legend(name: LegendParam) -> str:
+    if name not in LEGENDS:
+        raise HTTPException(
+            404, f"unknown legend {name[:32]!r}; legends: {', '.join(sorted(LEGENDS))}"
+        )
+    return name
+
+
+LegendDep = Annotated[str, Depends(get_legend)]

@@ -1,0 +1,71 @@
+"""Every error is JSON ``{"detail": ...}``; domain exceptions map to 4xx codes.
+
+Routers let these propagate; the handlers below turn them into responses, so one table
+says which failure is which status. Anything else is a bug and answers 500 with a JSON
+body (and a logged traceback), never an HTML page.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+from app.catalogue import UnknownSequence
+from app.jobs import JobConflict
+from app.model_store import SaveRefused
+from app.state import FrameOutOfRange, NoPair
+from app.views import ViewUnavailable
+from flowcore.errors import FlowvizError
+
+log = logging.getLogger("flowviz.app")
+
+# exception type -> HTTP status, most specific first
+STATUS: tuple[tuple[type[BaseException], int], ...] = (
+    (UnknownSequence, 404),
+    (FrameOutOfRange, 404),
+    (ViewUnavailable, 404),
+    (NoPair, 409),
+    (JobConflict, 409),
+    (SaveRefused, 409),
+    (FlowvizError, 422),  # bad data on disk or a bad checkpoint: the message names the file
+)
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    for exc_type, status in STATUS:
+        app.add_exception_handler(exc_type, _handler(status))
+    app.add_exception_handler(RequestValidationError, _validation)
+    app.add_exception_handler(Exception, _internal)
+
+
+def _handler(status: int):
+    async def handle(request: Request, exc: Exception) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=status)
+
+    return handle
+
+
+async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+    # FastAPI's own handler echoes the input, and an input of NaN (valid for Python's JSON
+    # parser) would make the error response itself unencodable: a 500 for a bad request.
+    return JSONResponse({"detail": _json_safe(jsonable_encoder(exc.errors()))}, status_code=422)
+
+
+def _json_safe(obj):
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return str(obj)
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+async def _internal(request: Request, exc: Exception) -> JSONResponse:
+    log.error("internal error on %s %s", request.method, request.url.path, exc_info=exc)
+    return JSONResponse({"detail": f"internal error: {type(exc).__name__}"}, status_code=500)

@@ -1,0 +1,51 @@
+"""Build the FastAPI app around a state object (thin: routers and handlers do the work)."""
+
+from __future__ import annotations
+
+from fastapi import FastAPI
+from fastapi.staticfiles import StaticFiles
+
+from app.errors import install_error_handlers
+from app.routers import (
+    current,
+    extract,
+    finetune,
+    frames,
+    health,
+    legend,
+    loss_weights,
+    model,
+    page,
+    sequences,
+    trajectory,
+)
+from app.routers.page import STATIC_DIR
+from app.state import AppState
+from flowcore import __version__
+
+
+def create_app(state: AppState, *, viewer_port: int | None = None) -> FastAPI:
+    app = FastAPI(
+        title="flowviz",
+        version=__version__,
+        description="Self-supervised scene flow on lidar grid maps: views, results, loss weights, finetuning.",
+    )
+    app.state.flowviz = state
+    app.state.viewer_port = viewer_port
+    for r in (
+        health,
+        sequences,
+        frames,
+        trajectory,
+        current,
+        legend,
+        loss_weights,
+        finetune,
+        model,
+        extract,
+        page,
+    ):
+        app.include_router(r.router)
+    install_error_handlers(app)
+    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    return app

@@ -1,0 +1,121 @@
+"""The loaded weights kept in memory for "Reset", and "Save as" that never overwrites.
+
+The checkpoint file the server loaded is read once and never written: finetuning works on
+copies of the model, "Reset" builds a fresh copy of the pristine model kept here, and
+"Save as" refuses the loaded path, any path that exists, and any path outside the save
+folder (requests come from the network; they must not create files anywhere). Saving is atomic: the
+checkpoint is written to a temp file in the target folder, then hard-linked to the target
+name (``os.link`` fails if the name exists, so two concurrent saves cannot both win), then
+the temp name is removed.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from flowcore.model.config import ModelConfig
+
+CHECKPOINT_SUFFIXES = (".pt", ".pth", ".ckpt")
+
+
+class SaveRefused(ValueError):
+    """A Save-as target that would overwrite something, or that cannot be written."""
+
+
+@dataclass(frozen=True)
+class ModelOrigin:
+    """Where the served weights came from: a checkpoint file, or untrained (seeded) weights."""
+
+    checkpoint_path: Path | None
+    untrained: bool
+    note: str | None = None
+
+
+class ModelStore:
+    def __init__(
+        self,
+        model: torch.nn.Module,
+        model_config: ModelConfig,
+        origin: ModelOrigin,
+        *,
+        save_dir: Path | None = None,
+    ):
+        # A private deep copy: nothing that runs later (finetuning mutates models in place)
+        # can reach these tensors.
+        self._pristine = copy.deepcopy(model).eval()
+        self.model_config = model_config
+        self.origin = origin
+        self.save_dir = Path(os.path.realpath(save_dir if save_dir is not None else Path.cwd()))
+
+    def fresh_model(self) -> torch.nn.Module:
+        """A new copy of the loaded weights (for "Reset")."""
+        return copy.deepcopy(self._pristine).eval()
+
+    def pristine_state_dict(self) -> dict[str, torch.Tensor]:
+        return {k: v.detach().clone() for k, v in self._pristine.state_dict().items()}
+
+    def check_save_target(self, path: str | Path) -> Path:
+        """The absolute target path, or SaveRefused saying why it cannot be used."""
+        raw = str(path)
+        if not raw.strip() or "\x00" in raw:
+            raise SaveRefused("give a file path to save to")
+        p = Path(raw)
+        if not p.is_absolute():
+            p = self.save_dir / p
+        p = Path(os.path.normpath(p))
+        real_parent = Path(os.path.realpath(p.parent))
+        if real_parent != self.save_dir and self.save_dir not in real_parent.parents:
+            raise SaveRefused(
+                f"{p}: outside the save folder {self.save_dir}; give a name or a path inside it"
+            )
+        if p.suffix not in CHECKPOINT_SUFFIXES:
+            raise SaveRefused(f"{p}: checkpoint file names end in {', '.join(CHECKPOINT_SUFFIXES)}")
+        loaded = self.origin.checkpoint_path
+        if loaded is not None and _same_file(p, loaded):
+            raise SaveRefused(
+                f"{p}: is the loaded checkpoint; it is never overwritten, choose a new file"
+            )
+        if p.exists() or p.is_symlink():
+            raise SaveRefused(f"{p}: already exists; Save as never overwrites, choose a new file")
+        if not p.parent.is_dir():
+            raise SaveRefused(f"{p.parent}: folder does not exist")
+        if not os.access(p.parent, os.W_OK):
+            raise SaveRefused(f"{p.parent}: folder is not writable")
+        return p
+
+    def save_as(self, path: str | Path, model: torch.nn.Module, **extra) -> Path:
+        """Write ``model`` (with this store's config) to a new file ``path``, atomically."""
+        from flowcore.train.checkpoint import save_checkpoint
+
+        target = self.check_save_target(path)
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.saving-")
+        os.close(fd)
+        try:
+            save_checkpoint(tmp, model, self.model_config, **extra)
+            try:
+                os.link(tmp, target)
+            except FileExistsError:
+                raise SaveRefused(
+                    f"{target}: already exists; Save as never overwrites, choose a new file"
+                ) from None
+        finally:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+        return target
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return Path(os.path.realpath(a)) == Path(os.path.realpath(b))

@@ -1,0 +1,51 @@
+"""Per-frame resources: view PNGs, the pair result, the boxes (frame i = pair (i-1, i))."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request, Response
+
+from app.deps import FrameDep, StateDep, ViewDep
+from app.present import boxes_out, result_out
+from app.schemas import BoxesOut, ErrorOut, ResultOut
+from flowcore.conventions import invert_se3
+
+router = APIRouter(tags=["frames"])
+
+ERRORS = {404: {"model": ErrorOut}, 409: {"model": ErrorOut, "description": "frame 0 has no pair"}}
+
+
+@router.get(
+    "/api/sequences/{seq}/frames/{i}/views/{view}.png",
+    responses={200: {"content": {"image/png": {}}}, **ERRORS},
+    response_class=Response,
+)
+def view_png(frame: FrameDep, view: ViewDep, state: StateDep, request: Request) -> Response:
+    entry = state.pair(frame.seq, frame.index)
+    etag = f'"{frame.seq}-{frame.index}-{entry.key.model_version}-{hash(entry.key.loss_config) & 0xFFFFFFFF:x}-{view}"'
+    headers = {"ETag": etag, "Cache-Control": "no-cache"}
+    if request.headers.get("if-none-match") == etag:
+        return Response(status_code=304, headers=headers)
+    png = state.view_png(frame.seq, frame.index, view)
+    return Response(png, media_type="image/png", headers=headers)
+
+
+@router.get("/api/sequences/{seq}/frames/{i}/result", response_model=ResultOut, responses=ERRORS)
+def frame_result(frame: FrameDep, state: StateDep) -> ResultOut:
+    entry = state.pair(frame.seq, frame.index)
+    poses, _ = state.reference_poses(frame.seq)
+    ref = None if poses is None else invert_se3(poses[frame.index]) @ poses[frame.index - 1]
+    return result_out(
+        frame.seq, entry.result, model_version=entry.key.model_version, reference_T=ref
+    )
+
+
+@router.get("/api/sequences/{seq}/frames/{i}/boxes", response_model=BoxesOut, responses=ERRORS)
+def frame_boxes(frame: FrameDep, state: StateDep) -> BoxesOut:
+    r = state.pair(frame.seq, frame.index).result
+    return BoxesOut(
+        seq=frame.seq,
+        frame=frame.index,
+        last=boxes_out(r.boxes_last),
+        current=boxes_out(r.boxes_current),
+        propagated=boxes_out(r.boxes_propagated),
+    )

@@ -1,0 +1,31 @@
+"""GET /api/model, POST /api/model/reset (the loaded weights), POST /api/model/save (Save as)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from fastapi import APIRouter
+
+from app.deps import StateDep
+from app.schemas import ErrorOut, ModelOut, SaveOut, SaveRequest
+
+router = APIRouter(tags=["model"])
+
+
+@router.get("/api/model", response_model=ModelOut)
+def model_info(state: StateDep) -> ModelOut:
+    return ModelOut(**dataclasses.asdict(state.model_info()))
+
+
+@router.post("/api/model/reset", response_model=ModelOut)
+def reset(state: StateDep) -> ModelOut:
+    state.reset_model()
+    return ModelOut(**dataclasses.asdict(state.model_info()))
+
+
+@router.post(
+    "/api/model/save", response_model=SaveOut, status_code=201, responses={409: {"model": ErrorOut}}
+)
+def save_as(body: SaveRequest, state: StateDep) -> SaveOut:
+    path = state.save_model_as(body.path)
+    return SaveOut(path=str(path), model_version=state.model_version)

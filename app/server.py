@@ -1,0 +1,93 @@
+"""Run uvicorn (REST API + page) and viser (3D viewer) in one process around one state.
+
+``AppServer.start()`` starts both in background threads (tests and the benchmark use
+that); ``serve()`` runs uvicorn in the foreground so that Ctrl-C stops it, then stops the
+viewer, viser, the player and the prefetcher, in that order.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import threading
+import time
+
+import uvicorn
+import viser
+
+from app.config import ServeConfig
+from app.main import create_app
+from app.state import AppState
+from app.viewer.viewer import Viewer
+
+log = logging.getLogger("flowviz.app")
+GRACEFUL_SHUTDOWN_S = 2
+
+
+class AppServer:
+    def __init__(self, state: AppState, config: ServeConfig):
+        self.state = state
+        self.config = config
+        self.viser = viser.ViserServer(host=config.host, port=config.viser_port, verbose=False)
+        self.viewer_port = self.viser.get_port()
+        self.viewer = Viewer(state, self.viser)
+        self.app = create_app(state, viewer_port=self.viewer_port)
+        self.uvicorn = uvicorn.Server(
+            uvicorn.Config(
+                self.app,
+                host=config.host,
+                port=config.port,
+                log_level="warning",
+                access_log=False,
+                # Open pages hold long-polls (up to 30 s): they must not delay Ctrl-C.
+                timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
+            )
+        )
+        self._thread: threading.Thread | None = None
+
+    @property
+    def urls(self) -> tuple[str, str]:
+        host = f"[{self.config.host}]" if ":" in self.config.host else self.config.host
+        return f"http://{host}:{self.config.port}/", f"http://{host}:{self.viewer_port}/"
+
+    def start(self, *, timeout_s: float = 30.0) -> None:
+        """uvicorn in a thread; returns once it accepts connections."""
+        self._thread = threading.Thread(
+            target=self.uvicorn.run, name="flowviz-uvicorn", daemon=True
+        )
+        self._thread.start()
+        deadline = time.monotonic() + timeout_s
+        while not self.uvicorn.started:
+            if not self._thread.is_alive() or time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError(
+                    f"uvicorn did not start on {self.config.host}:{self.config.port}"
+                )
+            time.sleep(0.02)
+
+    def run_foreground(self) -> None:
+        self.uvicorn.run()  # installs the SIGINT/SIGTERM handlers; returns on Ctrl-C
+
+    def stop(self) -> None:
+        self.uvicorn.should_exit = True
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
+        self.viewer.close()
+        self.viser.stop()
+        self.state.close()
+
+
+def serve(state: AppState, config: ServeConfig) -> int:
+    server = AppServer(state, config)
+    page, viewer = server.urls
+    print(f"flowviz: dashboard   {page}", file=sys.stderr)
+    print(f"flowviz: 3D viewer   {viewer}", file=sys.stderr)
+    print("flowviz: press Ctrl-C to stop", file=sys.stderr)
+    try:
+        server.run_foreground()
+    except KeyboardInterrupt:
+        pass  # uvicorn re-raises the Ctrl-C it handled once it has shut down: the normal way out
+    finally:
+        server.stop()
+        print("flowviz: stopped", file=sys.stderr)
+    return 0

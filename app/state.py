@@ -1,0 +1,522 @@
+"""The one state object the REST API and the viser viewer share, behind one lock.
+
+It holds the current sequence and frame, the pipeline (model + settings) and its version,
+the loss weights, the bounded result cache, the finetune jobs, and the threads that play
+and compute ahead. ``self.lock`` guards every mutable field; it is held only for short
+bookkeeping, never while the pipeline runs, a frame loads or a PNG encodes, so cached
+requests never wait behind a computation. Two helpers sit outside it by design: the
+compute gate (one pipeline run at a time: two would only halve each other's speed on a
+small CPU) and per-entry locks for lazily rendered PNGs.
+
+Listeners (the viewer) get :class:`StateEvent` after the lock is released, in the thread
+that caused the change; they must hand long work to their own threads.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import logging
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+import torch
+
+from app.cache import CacheStats, LruCache
+from app.catalogue import Catalogue
+from app.config import ServeConfig
+from app.finetune import run_finetune_job
+from app.jobs import FinetuneJob, FinetuneSettings, JobRegistry
+from app.model_store import ModelStore
+from app.player import Player
+from app.prefetch import Prefetcher
+from app.results import CachedPair, ResultKey
+from app.trajectory import Track, estimated_track, first_missing, reference_track
+from app.views import render_view
+from flowcore.errors import FlowvizError
+from flowcore.frame import Frame, Sequence
+from flowcore.losses import LossConfig
+from flowcore.pipeline import FlowPipeline
+from flowcore.viz import encode_png
+
+log = logging.getLogger("flowviz.app")
+
+LOSS_WEIGHT_FIELDS: tuple[str, ...] = tuple(
+    f.name for f in dataclasses.fields(LossConfig) if f.name.startswith("w_")
+)
+FRAME_CACHE_ENTRIES = 8
+MOTION_TABLES = 8
+MIN_FPS, MAX_FPS = 0.5, 30.0
+
+
+class NoPair(LookupError):
+    """Frame 0 has no previous frame, so no pair result."""
+
+
+class FrameOutOfRange(IndexError):
+    pass
+
+
+@dataclass(frozen=True)
+class Current:
+    """What both UIs show. ``version`` grows by one on every change (long-poll cursor)."""
+
+    seq: str
+    frame: int
+    playing: bool
+    fps: float
+    version: int
+
+
+EventKind = Literal["current", "model", "weights", "job", "finetune_settings"]
+
+
+@dataclass(frozen=True)
+class StateEvent:
+    kind: EventKind
+    current: Current
+    job_id: str | None = None
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    version: int
+    checkpoint_path: str | None
+    untrained: bool
+    note: str | None
+    finetuned: bool
+    parameters: int
+
+
+@dataclass(frozen=True)
+class TrajectoryView:
+    seq: str
+    n_frames: int
+    estimated: Track
+    reference: Track | None
+    reference_note: str | None
+    computed_now: int
+    complete: bool
+
+
+class AppState:
+    def __init__(
+        self,
+        *,
+        catalogue: Catalogue,
+        pipeline: FlowPipeline,
+        model_store: ModelStore,
+        config: ServeConfig,
+        seq: str | None = None,
+    ):
+        self.lock = threading.RLock()
+        self.config = config
+        self.catalogue = catalogue
+        self.model_store = model_store
+        self._base_pipeline = pipeline
+        self._loss_config = pipeline.loss_config
+        self._model_version = 0
+        self._finetuned = False
+        self._settings = FinetuneSettings()
+        self.cache: LruCache[CachedPair] = LruCache(config.cache, CachedPair.nbytes)
+        self._inflight: dict[ResultKey, Future] = {}
+        self._frames: OrderedDict[tuple[str, int], Frame] = OrderedDict()
+        self._motions: dict[tuple[str, int, LossConfig], dict[int, np.ndarray]] = {}
+        self._reference: dict[str, tuple[np.ndarray | None, str | None]] = {}
+        self.jobs = JobRegistry()
+        self._listeners: list[Callable[[StateEvent], None]] = []
+        self._compute_gate = threading.Lock()
+        self.last_compute_ms: dict[str, float] = {}
+        first = seq if seq is not None else catalogue.ids()[0]
+        n = len(catalogue.open(first))
+        self._current = Current(first, 1 if n > 1 else 0, False, 5.0, 1)
+        self._closed = threading.Event()
+        self.prefetcher = Prefetcher(self)
+        self.player = Player(self)
+
+    # -- listeners -----------------------------------------------------------------------
+    def subscribe(self, listener: Callable[[StateEvent], None]) -> Callable[[], None]:
+        with self.lock:
+            self._listeners.append(listener)
+
+        def unsubscribe() -> None:
+            with self.lock:
+                if listener in self._listeners:
+                    self._listeners.remove(listener)
+
+        return unsubscribe
+
+    def _emit(self, kind: EventKind, *, job_id: str | None = None) -> None:
+        assert not self.lock._is_owned(), "events are sent after the lock is released"  # type: ignore[attr-defined]
+        with self.lock:
+            event = StateEvent(kind, self._current, job_id)
+            listeners = list(self._listeners)
+        for fn in listeners:
+            try:
+                fn(event)
+            except Exception:  # a broken listener must not break the request that changed state
+                log.exception("state listener failed on %s", kind)
+
+    # -- sequences and frames --------------------------------------------------------------
+    def sequence(self, seq: str) -> Sequence:
+        """The opened sequence ``seq`` (UnknownSequence when not in the catalogue)."""
+        return self.catalogue.open(seq)
+
+    def check_frame(self, seq: str, index: int) -> Sequence:
+        sequence = self.sequence(seq)
+        if not (isinstance(index, int) and 0 <= index < len(sequence)):
+            raise FrameOutOfRange(
+                f"frame {index} out of range: sequence {seq!r} has frames 0..{len(sequence) - 1}"
+            )
+        return sequence
+
+    def frame(self, seq: str, index: int) -> Frame:
+        sequence = self.check_frame(seq, index)
+        key = (seq, index)
+        with self.lock:
+            hit = self._frames.get(key)
+            if hit is not None:
+                self._frames.move_to_end(key)
+                return hit
+        frame = sequence.frame(index)
+        with self.lock:
+            self._frames[key] = frame
+            while len(self._frames) > FRAME_CACHE_ENTRIES:
+                self._frames.popitem(last=False)
+        return frame
+
+    # -- current frame ---------------------------------------------------------------------
+    @property
+    def current(self) -> Current:
+        return self._current  # an immutable snapshot; replacing the reference is atomic
+
+    def set_current(
+        self,
+        *,
+        seq: str | None = None,
+        frame: int | None = None,
+        playing: bool | None = None,
+        fps: float | None = None,
+    ) -> Current:
+        """Change what is shown; unchanged fields keep their value. Validates everything first."""
+        cur = self._current
+        new_seq = cur.seq if seq is None else seq
+        n = len(self.sequence(new_seq))
+        if frame is None:
+            new_frame = cur.frame if new_seq == cur.seq else (1 if n > 1 else 0)
+        else:
+            self.check_frame(new_seq, frame)
+            new_frame = frame
+        new_fps = cur.fps if fps is None else float(fps)
+        if not (MIN_FPS <= new_fps <= MAX_FPS):
+            raise ValueError(f"fps must be in [{MIN_FPS}, {MAX_FPS}], got {fps!r}")
+        with self.lock:
+            cur = self._current
+            new_playing = cur.playing if playing is None else bool(playing)
+            if (new_seq, new_frame, new_playing, new_fps) == (
+                cur.seq,
+                cur.frame,
+                cur.playing,
+                cur.fps,
+            ):
+                return cur
+            self._current = Current(new_seq, new_frame, new_playing, new_fps, cur.version + 1)
+            started = new_playing and not cur.playing
+        if started:
+            self.player.wake()
+        self._emit("current")
+        return self._current
+
+    def step(self, delta: int) -> Current:
+        cur = self._current
+        n = len(self.sequence(cur.seq))
+        return self.set_current(frame=min(max(cur.frame + delta, 0), n - 1))
+
+    # -- pipeline, weights, model ------------------------------------------------------------
+    @property
+    def loss_config(self) -> LossConfig:
+        return self._loss_config
+
+    def loss_weights(self) -> dict[str, float]:
+        cfg = self._loss_config
+        return {name: float(getattr(cfg, name)) for name in LOSS_WEIGHT_FIELDS}
+
+    def set_loss_weights(self, updates: dict[str, float]) -> dict[str, float]:
+        """Set some loss weights (names from :data:`LOSS_WEIGHT_FIELDS`); ValueError if invalid."""
+        unknown = sorted(set(updates) - set(LOSS_WEIGHT_FIELDS))
+        if unknown:
+            raise ValueError(f"unknown loss weight(s) {unknown}; known: {list(LOSS_WEIGHT_FIELDS)}")
+        with self.lock:
+            new = replace(
+                self._loss_config, **{k: float(v) for k, v in updates.items()}
+            )  # validates
+            changed = new != self._loss_config
+            self._loss_config = new
+        if changed:
+            self._emit("weights")
+        return self.loss_weights()
+
+    @property
+    def finetune_settings(self) -> FinetuneSettings:
+        return self._settings
+
+    def set_finetune_settings(self, **updates) -> FinetuneSettings:
+        with self.lock:
+            new = replace(self._settings, **updates)  # validates
+            changed = new != self._settings
+            self._settings = new
+        if changed:
+            self._emit("finetune_settings")
+        return new
+
+    def pipeline(self) -> FlowPipeline:
+        """The pipeline as it computes now: the current model with the current loss weights."""
+        with self.lock:
+            return self._base_pipeline.with_loss_config(self._loss_config)
+
+    @property
+    def model_version(self) -> int:
+        return self._model_version
+
+    def model_info(self) -> ModelInfo:
+        with self.lock:
+            model = self._base_pipeline.model
+            origin = self.model_store.origin
+            return ModelInfo(
+                version=self._model_version,
+                checkpoint_path=None
+                if origin.checkpoint_path is None
+                else str(origin.checkpoint_path),
+                untrained=origin.untrained,
+                note=origin.note,
+                finetuned=self._finetuned,
+                parameters=sum(p.numel() for p in model.parameters()),
+            )
+
+    def model_copy(self) -> tuple[torch.nn.Module, int]:
+        """A private deep copy of the current model and the version it was taken at."""
+        with self.lock:
+            model, version = self._base_pipeline.model, self._model_version
+        return copy.deepcopy(model), version
+
+    def install_model(self, model: torch.nn.Module, *, based_on_version: int) -> int | None:
+        """Serve ``model`` from now on, unless the model changed since ``based_on_version``
+        (a Reset or another finetune): then nothing happens and None is returned."""
+        model.eval()
+        with self.lock:
+            if self._model_version != based_on_version:
+                return None
+            self._base_pipeline = replace(self._base_pipeline, model=model)
+            self._model_version += 1
+            self._finetuned = True
+            version = self._model_version
+        self._emit("model")
+        return version
+
+    def reset_model(self) -> int:
+        """Back to the loaded weights (kept in memory since start-up)."""
+        fresh = self.model_store.fresh_model()
+        with self.lock:
+            self._base_pipeline = replace(self._base_pipeline, model=fresh)
+            self._model_version += 1
+            self._finetuned = False
+            version = self._model_version
+        self._emit("model")
+        return version
+
+    def save_model_as(self, path: str):
+        """Write the current weights to a new file (never the loaded one, never over a file)."""
+        with self.lock:
+            model = self._base_pipeline.model
+            loss = self._loss_config.to_dict()
+            version = self._model_version
+        origin = self.model_store.origin.checkpoint_path
+        return self.model_store.save_as(
+            path,
+            model,
+            loss_config=loss,
+            finetuned_from=None if origin is None else str(origin),
+            app_model_version=version,
+        )
+
+    # -- pair results -------------------------------------------------------------------------
+    def _key(self, seq: str, index: int) -> ResultKey:
+        return ResultKey(seq, index, self._model_version, self._loss_config)
+
+    def cached_pair(self, seq: str, index: int) -> CachedPair | None:
+        with self.lock:
+            return self.cache.peek(self._key(seq, index))
+
+    def pair(self, seq: str, index: int) -> CachedPair:
+        """The result of the pair (index-1, index), computed once and cached.
+
+        Raises UnknownSequence, FrameOutOfRange, or NoPair for frame 0.
+        """
+        self.check_frame(seq, index)
+        if index == 0:
+            raise NoPair(
+                f"frame 0 of sequence {seq!r} has no previous frame; pair results start at frame 1"
+            )
+        with self.lock:
+            key = self._key(seq, index)
+            hit = self.cache.get(key)
+            if hit is not None:
+                return hit
+            fut = self._inflight.get(key)
+            owner = fut is None
+            if owner:
+                fut = Future()
+                self._inflight[key] = fut
+                pipeline = self._base_pipeline.with_loss_config(self._loss_config)
+        if not owner:
+            return fut.result()
+        try:
+            frame_1, frame_2 = self.frame(seq, index - 1), self.frame(seq, index)
+            with self._compute_gate:
+                t0 = time.perf_counter()
+                result = pipeline.run(frame_1, frame_2)
+                wall_ms = 1000.0 * (time.perf_counter() - t0)
+            entry = CachedPair(result, key=key)
+            with self.lock:
+                self.cache.put(key, entry)
+                self._remember_motion(seq, key, result.T_2_from_1)
+                self._inflight.pop(key, None)
+                self.last_compute_ms = {**result.timings_ms, "wall": round(wall_ms, 2)}
+            fut.set_result(entry)
+            return entry
+        except BaseException as exc:
+            with self.lock:
+                self._inflight.pop(key, None)
+            fut.set_exception(exc)
+            raise
+
+    def _remember_motion(self, seq: str, key: ResultKey, T_2_from_1: np.ndarray) -> None:
+        """Keep the pair's motion for the trajectory (survives cache eviction; 128 B a pair).
+
+        One table per (sequence, model version, loss settings), the newest
+        :data:`MOTION_TABLES` of them: every slider move starts a new table.
+        """
+        table_key = (seq, key.model_version, key.loss_config)
+        table = self._motions.pop(table_key, {})
+        table[key.index] = T_2_from_1
+        self._motions[table_key] = table  # re-inserted: newest last
+        while len(self._motions) > MOTION_TABLES:
+            self._motions.pop(next(iter(self._motions)))
+
+    def view_png(self, seq: str, index: int, view: str) -> bytes:
+        """PNG of one view of frame ``index`` (rendered once per cached result)."""
+        entry = self.pair(seq, index)
+        return self.rendered(entry, f"png:{view}", lambda: encode_png(self.view_rgb(entry, view)))
+
+    def view_rgb(self, entry: CachedPair, view: str) -> np.ndarray:
+        """(H, W, 3) uint8 colouring of one view of a cached result (read-only, memoised)."""
+        return self.rendered(entry, f"rgb:{view}", lambda: render_view(entry.result, view))
+
+    def rendered(self, entry: CachedPair, name: str, make):
+        """Memoise a rendering on a cache entry, keeping the cache's byte count right."""
+        value, new = entry.memo(name, make)
+        if new:
+            with self.lock:
+                self.cache.resize(entry.key)
+        return value
+
+    def cache_stats(self) -> CacheStats:
+        with self.lock:
+            return self.cache.stats()
+
+    # -- trajectory -----------------------------------------------------------------------------
+    def reference_poses(self, seq: str) -> tuple[np.ndarray | None, str | None]:
+        with self.lock:
+            if seq in self._reference:
+                return self._reference[seq]
+        sequence = self.sequence(seq)
+        try:
+            poses, note = np.asarray(sequence.poses(), dtype=np.float64), None
+        except FlowvizError as exc:  # e.g. KITTI odometry 11-21 ship no poses
+            poses, note = None, str(exc)
+        with self.lock:
+            self._reference[seq] = (poses, note)
+        return poses, note
+
+    def trajectory(
+        self, seq: str, *, compute_to: int | None = None, max_compute: int | None = None
+    ) -> TrajectoryView:
+        """Estimated (from the pairs known so far) and reference trajectories.
+
+        ``compute_to`` computes missing pairs up to that frame, at most ``max_compute``
+        (default ``config.max_trajectory_compute``) of them per call.
+        """
+        n = len(self.sequence(seq))
+        cap = self.config.max_trajectory_compute if max_compute is None else max_compute
+        computed = 0
+        if compute_to is not None:
+            self.check_frame(seq, compute_to)
+            while computed < cap:
+                with self.lock:
+                    motions = dict(
+                        self._motions.get((seq, self._model_version, self._loss_config), {})
+                    )
+                missing = first_missing(motions, compute_to + 1)
+                if missing is None:
+                    break
+                self.pair(seq, missing)
+                computed += 1
+        with self.lock:
+            motions = dict(self._motions.get((seq, self._model_version, self._loss_config), {}))
+        poses, note = self.reference_poses(seq)
+        est = estimated_track(motions)
+        ref = None if poses is None else reference_track(poses)
+        return TrajectoryView(seq, n, est, ref, note, computed, len(est.frames) == n)
+
+    # -- finetune --------------------------------------------------------------------------------
+    def start_finetune(
+        self,
+        *,
+        seq: str | None = None,
+        frame: int | None = None,
+        settings: FinetuneSettings | None = None,
+    ) -> FinetuneJob:
+        """Queue K finetune steps on the pair ending at ``frame`` (default: the current one)."""
+        cur = self._current
+        seq = cur.seq if seq is None else seq
+        frame = cur.frame if frame is None else frame
+        self.check_frame(seq, frame)
+        if frame == 0:
+            raise NoPair(f"frame 0 of sequence {seq!r} has no previous frame to finetune on")
+        with self.lock:
+            job = self.jobs.create(seq, frame, settings or self._settings)
+        threading.Thread(
+            target=run_finetune_job, args=(self, job.id), name=f"finetune-{job.id}", daemon=True
+        ).start()
+        self._emit("job", job_id=job.id)
+        return self.job(job.id)
+
+    def job(self, job_id: str) -> FinetuneJob | None:
+        """A copy of the job record (safe to read while the job runs)."""
+        with self.lock:
+            job = self.jobs.get(job_id)
+            return None if job is None else replace(job, curve=list(job.curve))
+
+    def update_job(self, job_id: str, **fields) -> None:
+        with self.lock:
+            job = self.jobs.get(job_id)
+            assert job is not None
+            for k, v in fields.items():
+                setattr(job, k, v)
+        self._emit("job", job_id=job_id)
+
+    # -- life cycle ------------------------------------------------------------------------------
+    def close(self) -> None:
+        self._closed.set()
+        self.player.stop()
+        self.prefetcher.stop()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed.is_set()

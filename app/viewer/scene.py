@@ -1,0 +1,201 @@
+"""The viser 3D scene: scan, textured grid, flow arrows, trajectories, ego axes, boxes.
+
+Everything is drawn in the current frame's lidar frame (see :mod:`app.viewer.geometry` for
+why); nodes are replaced in place under fixed names, so a frame change is one batch of
+messages and clients joining later get the latest scene.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+
+from app.state import TrajectoryView
+from app.viewer import geometry as g
+from flowcore.conventions import invert_se3
+from flowcore.frame import Boxes, Frame
+from flowcore.pipeline import PairResult
+
+BOX_COLOURS = {"last": (40, 110, 255), "current": (255, 40, 40), "propagated": (40, 220, 90)}
+ESTIMATED_RGB = (255, 170, 0)
+REFERENCE_RGB = (235, 235, 235)
+POINT_COLOURINGS = ("height", "motion mask")
+
+
+@dataclass(frozen=True)
+class SceneOptions:
+    point_colour: str = "height"
+    ground_view: str = "max_height"
+    show_arrows: bool = True
+    point_size: float = 0.06
+
+
+def scan_layer(
+    frame: Frame, result: PairResult | None, point_colour: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """The scan as drawn: subsampled float32 points and their colours (height or motion mask)."""
+    xyz = g.scan_points(frame.points_lidar)
+    if point_colour == "motion mask" and result is not None:
+        return xyz, g.motion_colours(xyz, result.motion_mask, result.spec)
+    return xyz, g.height_colours(xyz)
+
+
+class SceneView:
+    def __init__(self, server: viser.ViserServer):
+        self.server = server
+        self.scene = server.scene
+        self.scene.set_up_direction("+z")
+        # Behind and above the car, looking ahead: the street runs away from the viewer.
+        server.initial_camera.position = (-22.0, 0.0, 18.0)
+        server.initial_camera.look_at = (8.0, 0.0, -1.5)
+        self.scene.add_frame("/ego", axes_length=2.0, axes_radius=0.08)
+        self._labels: dict[str, viser.LabelHandle] = {}
+        self.drawn_frame: int | None = None
+
+    def draw(
+        self,
+        index: int,
+        scan: tuple[np.ndarray, np.ndarray],
+        result: PairResult | None,
+        ground_rgb: np.ndarray | None,
+        trajectory: TrajectoryView | None,
+        options: SceneOptions,
+    ) -> None:
+        """Draw frame ``index``: ``scan`` = (M, 3) float32 points and (M, 3) uint8 colours
+        (:func:`scan_layer`), ``ground_rgb`` the grid texture (None without a pair)."""
+        with self.server.atomic():
+            xyz, rgb = scan
+            self.scene.add_point_cloud(
+                "/scan",
+                xyz,
+                rgb,
+                point_size=options.point_size,
+                precision="float32",
+                point_shape="circle",
+            )
+            self._draw_ground(result, ground_rgb)
+            self._draw_arrows(result, options)
+            self._draw_trajectories(index, trajectory)
+            self._draw_boxes(result)
+        self.drawn_frame = index
+
+    def _ground_z(self, result: PairResult) -> float:
+        z = result.grid_2.ground_z_lidar
+        finite = z[np.isfinite(z)]
+        return float(np.median(finite)) if finite.size else -1.73
+
+    def _draw_ground(self, result: PairResult | None, image: np.ndarray | None) -> None:
+        if result is None or image is None:
+            self.scene.add_frame("/ground", show_axes=False, visible=False)
+            return
+        extent = result.spec.extent_m
+        self.scene.add_image(
+            "/ground",
+            image,
+            render_width=extent,
+            render_height=extent,
+            format="jpeg",
+            jpeg_quality=90,
+            wxyz=g.wxyz_from_R(g.R_LIDAR_FROM_IMAGE_PLANE),
+            position=(0.0, 0.0, self._ground_z(result) - 0.05),
+            cast_shadow=False,
+            receive_shadow=False,
+        )
+
+    def _draw_arrows(self, result: PairResult | None, options: SceneOptions) -> None:
+        if result is None or not options.show_arrows:
+            segs, cols = np.zeros((0, 2, 3), np.float32), np.zeros((0, 2, 3), np.uint8)
+        else:
+            segs, cols = g.flow_arrows(result, z_m=self._ground_z(result) + 0.3)
+        if len(segs) == 0:  # viser wants at least one segment; draw an invisible stub
+            self.scene.add_line_segments(
+                "/flow_arrows", np.zeros((1, 2, 3), np.float32), (0, 0, 0), visible=False
+            )
+            return
+        self.scene.add_line_segments(
+            "/flow_arrows", segs, cols, thickness=3.0, thickness_units="screen"
+        )
+
+    def _draw_trajectories(self, index: int, trajectory: TrajectoryView | None) -> None:
+        if trajectory is None:
+            return
+        est, ref = trajectory.estimated, trajectory.reference
+        # The anchor: the current frame's pose in frame 0's lidar frame, the reference where
+        # there is one (then the estimate's drift shows as a gap), else the estimate's own.
+        if ref is not None and index < len(ref.frames):
+            T_lidar0_from_current = ref.T_lidar0_from_lidar[index]
+        elif index < len(est.frames):
+            T_lidar0_from_current = est.T_lidar0_from_lidar[index]
+        else:
+            T_lidar0_from_current = est.T_lidar0_from_lidar[-1]
+        T_current_from_lidar0 = invert_se3(T_lidar0_from_current)
+        for name, track, rgb in (
+            ("estimated", est, ESTIMATED_RGB),
+            ("reference", ref, REFERENCE_RGB),
+        ):
+            path = f"/trajectory/{name}"
+            if track is None or len(track.frames) < 2:
+                self.scene.add_frame(path, show_axes=False, visible=False)
+                continue
+            pts = g.to_frame(T_current_from_lidar0, track.positions)
+            self.scene.add_line_segments(
+                path, g.polyline(pts), rgb, thickness=4.0, thickness_units="screen"
+            )
+        if len(est.frames) >= 1:
+            every = max(1, len(est.frames) // 40)
+            T = T_current_from_lidar0 @ est.T_lidar0_from_lidar[::every]
+            self.scene.add_batched_axes(
+                "/trajectory/estimated_axes",
+                batched_wxyzs=np.stack([g.wxyz_from_R(Ti[:3, :3]) for Ti in T]),
+                batched_positions=T[:, :3, 3].astype(np.float32),
+                axes_length=1.0,
+                axes_radius=0.05,
+            )
+
+    def _draw_boxes(self, result: PairResult | None) -> None:
+        sets: dict[str, Boxes] = (
+            {"last": Boxes.empty(), "current": Boxes.empty(), "propagated": Boxes.empty()}
+            if result is None
+            else {
+                "last": result.boxes_last,
+                "current": result.boxes_current,
+                "propagated": result.boxes_propagated,
+            }
+        )
+        for name, boxes in sets.items():
+            segs = g.box_segments(boxes)
+            path = f"/boxes/{name}"
+            if len(segs) == 0:
+                self.scene.add_line_segments(
+                    path, np.zeros((1, 2, 3), np.float32), (0, 0, 0), visible=False
+                )
+                continue
+            self.scene.add_line_segments(
+                path, segs, BOX_COLOURS[name], thickness=2.5, thickness_units="screen"
+            )
+        # One label node per track id, moved while the track stays in view: moving a node is
+        # cheaper than creating one, and a node's text never has to change.
+        current = sets["current"]
+        wanted: dict[str, tuple[str, np.ndarray]] = {}
+        for k in range(len(current)):
+            if current.track_id[k] < 0:
+                continue
+            top = current.centre_lidar[k] + np.array([0.0, 0.0, 0.5 * current.size_lwh[k, 2] + 0.3])
+            wanted[f"{current.cls[k]}-{int(current.track_id[k])}"] = (
+                f"{current.cls[k]} {int(current.track_id[k])}",
+                top,
+            )
+        for key in list(self._labels):
+            if key not in wanted:
+                self._labels.pop(key).remove()
+        for key, (text, top) in wanted.items():
+            label = self._labels.get(key)
+            if label is None:
+                safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in key)
+                self._labels[key] = self.scene.add_label(
+                    f"/boxes/labels/{safe}", text, position=top
+                )
+            else:
+                label.position = top

@@ -1,0 +1,110 @@
+"""Helpers for the app tests: a small synthetic street and a tiny untrained model.
+
+The sequence is built here (no twin generation): a straight street with two walls, a road
+and one car driving along it, the ego moving 1 m per frame with a slight turn. The
+pipeline is the real FlowPipeline with an untrained FlowNetC at a quarter of the widths on
+a 64 x 64 grid (9.6 m at 0.15 m), so one pair takes a few tens of ms.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from app.bootstrap import build_state
+from app.config import CacheLimits, ServeConfig
+from app.model_store import ModelOrigin
+from app.state import AppState
+from flowcore.conventions import invert_se3, se3_from_xyz_rpy, transform_points
+from flowcore.frame import Boxes, Frame, Sequence
+from flowcore.grid.spec import GridSpec
+from flowcore.model import ModelConfig
+from flowcore.pipeline import FlowPipeline
+
+SMALL_SPEC = GridSpec(extent_m=9.6, cell_m=0.15)
+N_FRAMES = 6
+
+
+class StreetSequence(Sequence):
+    """``n`` frames of a synthetic street (world frame: x along the street, z up)."""
+
+    def __init__(
+        self, n: int = N_FRAMES, *, name: str = "09", offset_m: float = 0.0, seed: int = 0
+    ):
+        self.name = name
+        self._n = n
+        self._offset = offset_m
+        rng = np.random.default_rng(seed)
+        xs = rng.uniform(-5.0, 5.0 + n, 3000)
+        wall = np.c_[xs, np.where(rng.random(3000) < 0.5, -3.5, 3.5), rng.uniform(-1.7, 1.5, 3000)]
+        road = np.c_[
+            rng.uniform(-5.0, 5.0 + n, 2000), rng.uniform(-3.5, 3.5, 2000), np.full(2000, -1.73)
+        ]
+        self._static_world = np.r_[wall, road]
+        self._car_local = np.c_[
+            rng.uniform(-2, 2, 400), rng.uniform(-0.9, 0.9, 400), rng.uniform(-1.6, -0.3, 400)
+        ]
+
+    def __len__(self) -> int:
+        return self._n
+
+    def pose(self, i: int) -> np.ndarray:
+        return se3_from_xyz_rpy(self._offset + 1.0 * i, 0.0, 0.0, 0.0, 0.0, 0.02 * i)
+
+    def car_pose(self, i: int) -> np.ndarray:
+        return se3_from_xyz_rpy(self._offset + 2.0 + 1.6 * i, 1.5, 0.0, 0.0, 0.0, 0.0)
+
+    def frame(self, index: int) -> Frame:
+        i = self._check_index(index)
+        T_lidar_from_world = invert_se3(self.pose(i))
+        car_world = transform_points(self.car_pose(i), self._car_local)
+        static = self._static_world.copy()
+        static[:, 0] += self._offset
+        pts_world = np.r_[static, car_world]
+        pts = transform_points(T_lidar_from_world, pts_world)
+        intensity = np.linspace(0.1, 0.9, len(pts))[:, None]
+        car_centre = transform_points(
+            T_lidar_from_world, self.car_pose(i)[:3, 3][None] + [[0, 0, -0.95]]
+        )
+        boxes = Boxes(
+            centre_lidar=car_centre,
+            size_lwh=np.array([[4.0, 1.8, 1.3]]),
+            yaw_rad=np.array([-0.02 * i]),
+            track_id=np.array([7]),
+            cls=np.array(["Car"], dtype=object),
+        )
+        return Frame(
+            i, np.c_[pts, intensity].astype(np.float32), self.pose(i), boxes, timestamp_s=0.1 * i
+        )
+
+    def poses(self) -> np.ndarray:
+        return np.stack([self.pose(i) for i in range(self._n)])
+
+
+def small_pipeline() -> FlowPipeline:
+    return FlowPipeline.untrained(ModelConfig(width_mult=0.25), spec=SMALL_SPEC, seed=0)
+
+
+def make_state(
+    *,
+    cache: CacheLimits | None = None,
+    n: int = N_FRAMES,
+    checkpoint: Path | None = None,
+    save_dir: Path | None = None,
+    **config,
+) -> AppState:
+    config = ServeConfig(
+        seq="09",
+        cache=cache or CacheLimits(max_entries=16, max_mb=256.0),
+        save_dir=save_dir,
+        **config,
+    )
+    pipeline = small_pipeline()
+    origin = ModelOrigin(checkpoint, untrained=checkpoint is None)
+    return build_state(
+        config,
+        pipeline=pipeline,
+        origin=origin,
+        opener=lambda seq, root: StreetSequence(n, name=seq),
+    )

@@ -1,0 +1,106 @@
+"""Loss weights, finetune jobs, the model (reset, save as) and extraction over the API."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+
+def test_loss_weights_get_put(client):
+    w = client.get("/api/loss-weights").json()
+    assert {"w_data", "w_motion", "w_spatial"} <= set(w)
+    before = client.get("/api/sequences/09/frames/1/result").json()["losses"]["total"]
+    r = client.put("/api/loss-weights", json={"w_spatial": 3.0})
+    assert r.status_code == 200 and r.json()["w_spatial"] == 3.0
+    after = client.get("/api/sequences/09/frames/1/result").json()["losses"]["total"]
+    assert after != pytest.approx(before)
+
+
+@pytest.mark.parametrize(
+    "body",
+    [{"w_data": -1}, {"w_data": "a"}, {"nope": 1.0}, {"w_data": 1e9}, [], "x", None],
+)
+def test_bad_loss_weights_are_422(client, body):
+    r = client.put("/api/loss-weights", json=body)
+    assert r.status_code == 422 and "detail" in r.json()
+
+
+def test_nan_weights_are_refused(client):
+    r = client.put(
+        "/api/loss-weights",
+        content=b'{"w_data": NaN}',
+        headers={"content-type": "application/json"},
+    )
+    assert r.status_code == 422
+
+
+def wait_job(client, job_id):
+    for _ in range(600):
+        job = client.get(f"/api/jobs/{job_id}").json()
+        if job["state"] in ("done", "failed", "discarded"):
+            return job
+        time.sleep(0.05)
+    raise AssertionError("job did not finish")
+
+
+def test_finetune_job_lifecycle(client):
+    r = client.post("/api/finetune", json={"steps": 2, "lr": 1e-3, "frame": 2})
+    assert r.status_code == 202
+    job = wait_job(client, r.json()["id"])
+    assert job["state"] == "done" and job["steps_done"] == 2 and job["progress"] == 1.0
+    assert (
+        job["terms_before"]["total"] is not None
+        and job["terms_after"]["total"] != job["terms_before"]["total"]
+    )
+    assert [c["step"] for c in job["curve"]] == [1.0, 2.0]
+    model = client.get("/api/model").json()
+    assert model["finetuned"] and model["version"] == 1
+    assert client.get("/api/sequences/09/frames/2/result").json()["model_version"] == 1
+    assert client.post("/api/model/reset").json()["finetuned"] is False
+    assert [j["id"] for j in client.get("/api/jobs").json()] == [job["id"]]
+
+
+@pytest.mark.parametrize(
+    ("body", "status"),
+    [
+        ({"steps": 0}, 422),
+        ({"lr": 1.0}, 422),
+        ({"frame": 0}, 409),
+        ({"frame": 99}, 404),
+        ({"seq": "zz"}, 404),
+        ({"x": 1}, 422),
+    ],
+)
+def test_bad_finetune_requests(client, body, status):
+    assert client.post("/api/finetune", json=body).status_code == status
+
+
+def test_unknown_jobs_are_404_and_odd_ids_422(client):
+    assert client.get("/api/jobs/ft-999").status_code == 404
+    assert client.get("/api/jobs/..%2F..").status_code in (404, 422)
+    assert client.get("/api/jobs/" + "9" * 100).status_code == 422
+
+
+def test_finetune_settings(client):
+    assert (
+        client.put("/api/finetune/settings", json={"sigma_cells": 1.5}).json()["sigma_cells"] == 1.5
+    )
+    assert client.put("/api/finetune/settings", json={"sigma_cells": 99}).status_code == 422
+
+
+def test_save_as_over_the_api(client, tmp_path):
+    target = tmp_path / "tuned.pt"
+    r = client.post("/api/model/save", json={"path": str(target)})
+    assert r.status_code == 201 and target.is_file()
+    again = client.post("/api/model/save", json={"path": str(target)})
+    assert again.status_code == 409 and "already exists" in again.json()["detail"]
+    assert client.post("/api/model/save", json={"path": str(tmp_path / "x.txt")}).status_code == 409
+    assert client.post("/api/model/save", json={}).status_code == 422
+
+
+def test_extract_validates_then_says_it_is_not_available(client):
+    r = client.post("/api/extract", json={"frame": 1})
+    assert r.status_code == 501 and "not available" in r.json()["detail"]
+    assert client.post("/api/extract", json={"frame": 99}).status_code == 404
+    assert client.post("/api/extract", json={"frame": 1, "depth": 0}).status_code == 422

@@ -1,0 +1,202 @@
+"""One process: uvicorn and viser side by side around one state, started and stopped cleanly."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import socket
+import threading
+
+import httpx
+import pytest
+
+from app import cli_serve
+from app.server import AppServer
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_both_servers_share_the_state_and_stop(state):
+    config = dataclasses.replace(state.config, port=free_port(), viser_port=free_port())
+    server = AppServer(state, config)
+    before = {t.name for t in threading.enumerate()}
+    server.start()
+    try:
+        page, viewer = server.urls
+        assert page.startswith("http://127.0.0.1:") and viewer.endswith(f":{server.viewer_port}/")
+        health = httpx.get(page + "api/health", timeout=10).json()
+        assert health["viewer_port"] == server.viewer_port
+        assert "<html" in httpx.get(viewer, timeout=10).text.lower()  # the viser client
+        httpx.put(page + "api/current", json={"frame": 3}, timeout=30)
+        assert state.current.frame == 3 and server.viewer.gui.frame_slider.value in (1, 3)
+    finally:
+        server.stop()
+    with pytest.raises(httpx.HTTPError):
+        httpx.get(page + "api/health", timeout=2)
+    leftover = {t.name for t in threading.enumerate() if t.is_alive()} - before
+    assert not {n for n in leftover if n.startswith("flowviz")}, leftover
+
+
+def test_cli_arguments_follow_the_contract():
+    p = argparse.ArgumentParser()
+    cli_serve.add_arguments(p)
+    a = p.parse_args([])
+    assert (a.seq, a.data, a.checkpoint, a.host, a.port, a.viser_port) == (
+        "09",
+        None,
+        None,
+        "127.0.0.1",
+        8000,
+        8080,
+    )
+    a = p.parse_args(
+        [
+            "--seq",
+            "03",
+            "--data",
+            "/k",
+            "--checkpoint",
+            "c.pt",
+            "--host",
+            "0.0.0.0",
+            "--port",
+            "9",
+            "--viser-port",
+            "10",
+        ]
+    )
+    assert (a.seq, str(a.data), str(a.checkpoint), a.host, a.port, a.viser_port) == (
+        "03",
+        "/k",
+        "c.pt",
+        "0.0.0.0",
+        9,
+        10,
+    )
+    with pytest.raises(SystemExit):
+        p.parse_args(["--port", "70000"])
+
+
+def test_cli_refuses_bad_ids_and_port_clashes(capsys):
+    p = argparse.ArgumentParser()
+    cli_serve.add_arguments(p)
+    assert cli_serve.run(p.parse_args(["--seq", "../x"])) == 2
+    assert "does not match" in capsys.readouterr().err
+    assert cli_serve.run(p.parse_args(["--port", "8000", "--viser-port", "8000"])) == 2
+
+
+def test_other_hosts_are_served_only_with_a_warning(monkeypatch, capsys):
+    p = argparse.ArgumentParser()
+    cli_serve.add_arguments(p)
+    seen = {}
+
+    def fake_build_state(config):
+        seen["config"] = config
+        raise SystemExit(0)  # stop before loading anything
+
+    import app.bootstrap
+
+    monkeypatch.setattr(app.bootstrap, "build_state", fake_build_state)
+    with pytest.raises(SystemExit):
+        cli_serve.run(p.parse_args(["--host", "0.0.0.0"]))
+    assert "WARNING" in capsys.readouterr().err and seen["config"].host == "0.0.0.0"
+    with pytest.raises(SystemExit):
+        cli_serve.run(p.parse_args([]))
+    assert "WARNING" not in capsys.readouterr().err and seen["config"].is_loopback
+
+
+def test_bench_reports_switch_times_and_a_profile(monkeypatch):
+    from appfixtures import make_state
+
+    import app.bench as bench
+
+    monkeypatch.setattr(bench, "build_state", lambda config: make_state(prefetch_ahead=0))
+    out = bench.run(repeats=3)
+    assert out["switch_uncached_ms"] > out["switch_cached_ms"] > 0
+    assert set(out["profile_uncached_ms"]) >= {"grid", "inference", "analysis"}
+    assert out["repeats"] == 3 and out["untrained"] is True
+    assert out["reference"]["uncached_ms"] == 300.0
+
+
+SERVE_SCRIPT = r"""
+import dataclasses, sys
+sys.path.insert(0, {fixtures!r})
+from appfixtures import make_state
+from app.server import serve
+state = make_state()
+config = dataclasses.replace(state.config, port={port}, viser_port={viser_port})
+sys.exit(serve(state, config))
+"""
+
+
+def test_ctrl_c_stops_both_servers_cleanly(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    port, viser_port = free_port(), free_port()
+    script = SERVE_SCRIPT.format(
+        fixtures=str(Path(__file__).parent), port=port, viser_port=viser_port
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script],
+        cwd=root,
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                time.sleep(0.2)
+        else:
+            raise AssertionError("server did not come up")
+        assert httpx.get(f"http://127.0.0.1:{viser_port}/", timeout=5).status_code == 200
+        version = httpx.get(f"http://127.0.0.1:{port}/api/current", timeout=5).json()["version"]
+        poll = threading.Thread(
+            target=lambda: _swallow(
+                lambda: httpx.get(
+                    f"http://127.0.0.1:{port}/api/current?after={version}&timeout=30", timeout=40
+                )
+            )
+        )
+        poll.start()  # an open page waiting for the frame to change
+        time.sleep(0.5)
+        t0 = time.monotonic()
+        os.kill(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        assert time.monotonic() - t0 < 15, "a waiting long-poll held up the shutdown"
+        poll.join(timeout=40)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err[-2000:]
+    assert f"http://127.0.0.1:{port}/" in err and f"http://127.0.0.1:{viser_port}/" in err
+    assert "flowviz: stopped" in err
+    for p in (port, viser_port):
+        with socket.socket() as s:
+            s.setsockopt(
+                socket.SOL_SOCKET, socket.SO_REUSEADDR, 1
+            )  # TIME_WAIT is fine, a listener is not
+            s.bind(("127.0.0.1", p))
+            s.listen()
+
+
+def _swallow(fn) -> None:
+    try:
+        fn()
+    except httpx.HTTPError:
+        pass

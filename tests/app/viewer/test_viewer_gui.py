@@ -1,0 +1,139 @@
+"""The viser GUI driven from Python: setting a handle's value runs its callbacks."""
+
+from __future__ import annotations
+
+import socket
+
+import numpy as np
+import pytest
+import viser
+
+from app.viewer.viewer import Viewer
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def viewer(state):
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    v = Viewer(state, server, start_thread=False)
+    yield v
+    v.close()
+    server.stop()
+
+
+def test_frame_slider_sets_the_shared_frame(viewer, state):
+    viewer.gui.frame_slider.value = 4
+    assert state.current.frame == 4
+
+
+def test_state_changes_are_written_back_without_echo(viewer, state):
+    seen = []
+    state.subscribe(lambda e: seen.append(e.kind))
+    state.set_current(frame=2)  # from the page / the API
+    viewer.apply({"current"})
+    assert viewer.gui.frame_slider.value == 2
+    assert seen == ["current"]  # writing the slider did not set the frame again
+
+
+def test_step_buttons_and_play(viewer, state):
+    state.set_current(frame=2)
+    viewer.gui.step_buttons.value = "Next >"
+    assert state.current.frame == 3
+    viewer.gui.step_buttons.value = "< Prev"
+    assert state.current.frame == 2
+    viewer.gui.play_button.value = True  # a click
+    assert state.current.playing
+    viewer.gui.play_button.value = True
+    assert not state.current.playing
+
+
+def test_loss_weight_sliders_and_blur(viewer, state):
+    assert set(viewer.gui.weight_sliders) == set(state.loss_weights())
+    viewer.gui.weight_sliders["w_motion"].value = 2.5
+    assert state.loss_weights()["w_motion"] == 2.5
+    viewer.gui.sigma_slider.value = 1.2
+    assert state.finetune_settings.sigma_cells == pytest.approx(1.2)
+
+
+def test_redraw_fills_images_and_numbers(viewer, state):
+    state.set_current(frame=3)
+    viewer.apply({"current", "scene"})
+    img = viewer.gui.images["scene_flow"]
+    assert img.visible and img.image.shape == (200, 200, 3)
+    assert "pair (2, 3)" in viewer.gui.numbers.content and "total" in viewer.gui.numbers.content
+    assert viewer.scene.drawn_frame == 3
+    first = viewer.gui.images["count"].image.copy()
+    state.set_current(frame=5)
+    viewer.apply({"current", "scene"})
+    assert not np.array_equal(first, viewer.gui.images["count"].image)
+
+
+def test_frame_zero_draws_the_scan_without_a_pair(viewer, state):
+    state.set_current(frame=0)
+    viewer.apply({"current", "scene"})
+    assert viewer.scene.drawn_frame == 0 and "no pair" in viewer.gui.numbers.content
+
+
+def test_finetune_button_runs_a_job_and_the_panel_shows_it(viewer, state):
+    import time
+
+    viewer.gui.ft_steps.value = 2
+    viewer.gui.ft_button.value = True
+    job = state.jobs.latest()
+    assert job is not None
+    deadline = time.monotonic() + 120
+    while not state.job(job.id).finished and time.monotonic() < deadline:
+        time.sleep(0.05)
+    job = state.job(job.id)
+    assert job.state == "done" and job.settings.steps == 2
+    viewer.apply({"model"}, {job.id})
+    assert "before" in viewer.gui.ft_terms.content and "done" in viewer.gui.ft_terms.content
+    assert len(viewer.gui.ft_curve.data[0]) == 3  # step 0 (before) and two steps
+    viewer.gui.reset_button.value = True
+    assert not state.model_info().finetuned
+
+
+def test_save_as_refuses_to_overwrite_and_says_so(viewer, state, tmp_path):
+    viewer.gui.save_path.value = "a.pt"
+    viewer.gui.save_button.value = True
+    assert (tmp_path / "a.pt").is_file()
+    viewer.gui.save_button.value = True
+    assert "refused" in viewer.gui.model_line.content
+
+
+def test_background_thread_follows_the_state(state):
+    import time
+
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    v = Viewer(state, server)
+    try:
+        state.set_current(frame=4)
+        deadline = time.monotonic() + 60
+        while (
+            v.scene.drawn_frame != 4 or v.gui.frame_slider.value != 4
+        ) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert v.scene.drawn_frame == 4 and v.gui.frame_slider.value == 4
+    finally:
+        v.close()
+        server.stop()
+
+
+def test_box_labels_follow_their_tracks_across_frames(viewer, state):
+    for frame in (3, 1, 4):
+        state.set_current(frame=frame)
+        viewer.apply({"current", "scene"})
+        boxes = state.pair("09", frame).result.boxes_current
+        labels = viewer.scene._labels
+        assert set(labels) == {
+            f"{c}-{int(t)}" for c, t in zip(boxes.cls, boxes.track_id, strict=True) if t >= 0
+        }
+        for k in range(len(boxes)):
+            label = labels[f"{boxes.cls[k]}-{int(boxes.track_id[k])}"]
+            assert label.text == f"{boxes.cls[k]} {int(boxes.track_id[k])}"
+            np.testing.assert_allclose(label.position[:2], boxes.centre_lidar[k, :2])
