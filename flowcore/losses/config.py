@@ -27,6 +27,14 @@ class LossConfig:
             that term's weight (total = sum_T w_T (robust_T + w_mask_reg eps_T)), so a term
             with w_T = 0 vanishes with its regulariser.
         pyramid_weights: per level, finest first (UnFlow's); levels beyond them weigh 0.
+        data_layer_weights: per input layer, the weight of its squared residual in the data
+            term (layer order of flowcore.grid.LAYER_NAMES: count, min_height, max_height,
+            mean_intensity, shadow_height). Default: heights only. Measured on twin pairs
+            (docs/losses.md): count and intensity carry the lidar's ground rings and the
+            shadow layer its radial ray heights, patterns that move WITH the sensor, so
+            with them in the data term zero flow scores better than the true flow; the
+            height layers alone put the minimum at the true flow. The network still sees
+            all layers as input.
         occ_alpha1, occ_alpha2: forward-backward thresholds (cells^2 for alpha2).
         use_motion: motion term and motion-derived spatial mask. False gives Table I's
             "no motion/spatial consistency": UnFlow's plain unmasked second-order
@@ -46,6 +54,7 @@ class LossConfig:
     w_spatial: float = 1.0
     w_mask_reg: float = 1.0
     pyramid_weights: tuple[float, ...] = UNFLOW_PYRAMID_WEIGHTS
+    data_layer_weights: tuple[float, ...] = (0.0, 1.0, 1.0, 0.0, 0.0)
     occ_alpha1: float = OCC_ALPHA1
     occ_alpha2: float = OCC_ALPHA2
     use_motion: bool = True
@@ -58,6 +67,9 @@ class LossConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pyramid_weights", tuple(float(x) for x in self.pyramid_weights))
+        object.__setattr__(self, "data_layer_weights", tuple(float(x) for x in self.data_layer_weights))
+        if not self.data_layer_weights or any(not math.isfinite(x) or x < 0 for x in self.data_layer_weights):
+            raise ValueError(f"LossConfig.data_layer_weights must be non-empty, finite, >= 0: {self.data_layer_weights}")
         for name in ("w_data", "w_motion", "w_spatial", "w_mask_reg", "occ_alpha1", "occ_alpha2"):
             v = getattr(self, name)
             if (

@@ -109,15 +109,21 @@ def _direction(
     h, w = flow_ab.shape[-2:]
     v: dict[str, torch.Tensor] = {}
 
-    # Data consistency (Sec. III-A) on I_a = border mask.
+    # Data consistency (Sec. III-A). A cell whose flow leaves the grid has nothing to be
+    # compared with; it counts as not visible (m_data = 0) and pays the mask regulariser
+    # eps(0), like an occluded cell, and the mean runs over ALL cells. Averaging over the
+    # border-valid cells only would let the network shrink that set for free: measured,
+    # a data-only run pushed every flow off the grid within 80 steps (loss 0).
     border = border_mask(flow_ab_full)
     m_data = occlusion_mask(
         flow_ab_full, flow_ba_full, alpha1=config.occ_alpha1, alpha2=config.occ_alpha2
-    )
+    ) * border
     data_on = config.w_data > 0
     with contextlib.nullcontext() if data_on else torch.no_grad():
-        robust, reg = data_term(image_a, image_b, flow_ab_full, m_data)
-        v["data"], v["mask_reg_data"] = masked_mean(robust, border), masked_mean(reg, border)
+        robust, reg = data_term(
+            image_a, image_b, flow_ab_full, m_data, layer_weights=config.data_layer_weights
+        )
+        v["data"], v["mask_reg_data"] = robust.mean(), reg.mean()
 
     # Motion consistency (Sec. III-B, V-A). Computed even when disabled: the maps and the
     # diagnostic value are shown by the app. The rigid fit runs on the level's own samples

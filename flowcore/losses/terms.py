@@ -25,11 +25,18 @@ _SECOND_ORDER = torch.tensor(
 
 
 def data_term(
-    image_1: torch.Tensor, image_2: torch.Tensor, flow_2_from_1: torch.Tensor, m_data: torch.Tensor
+    image_1: torch.Tensor,
+    image_2: torch.Tensor,
+    flow_2_from_1: torch.Tensor,
+    m_data: torch.Tensor,
+    *,
+    layer_weights: tuple[float, ...] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """L_data = m_data rho(|p1(x1) - p2(x1 + f)|^2) + eps(m_data) (paper Eqs. 4-5).
 
-    The squared norm runs over all C layers.
+    The squared norm runs over the C layers, each squared residual scaled by
+    ``layer_weights[c]`` (all 1 when None; see ``LossConfig.data_layer_weights`` for why
+    the defaults leave out the sensor-centred layers).
 
     Args:
         image_1, image_2: (B, C, H, W).
@@ -43,8 +50,12 @@ def data_term(
         raise ValueError(
             f"image_1 {tuple(image_1.shape)} and image_2 {tuple(image_2.shape)} differ"
         )
-    r = image_1 - backward_warp(image_2, flow_2_from_1)
-    return m_data * rho(r.square().sum(1, keepdim=True)), eps(m_data)
+    r2 = (image_1 - backward_warp(image_2, flow_2_from_1)).square()
+    if layer_weights is not None:
+        if len(layer_weights) != r2.shape[1]:
+            raise ValueError(f"{len(layer_weights)} layer weights for {r2.shape[1]} layers")
+        r2 = r2 * torch.tensor(layer_weights, dtype=r2.dtype, device=r2.device).view(1, -1, 1, 1)
+    return m_data * rho(r2.sum(1, keepdim=True)), eps(m_data)
 
 
 def motion_term(

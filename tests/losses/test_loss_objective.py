@@ -32,7 +32,7 @@ def _se2(yaw_deg, tx, ty):
     return R, torch.tensor([[tx, ty]], dtype=DT)
 
 
-def _smooth_grid(c=3):
+def _smooth_grid(c=5):  # the five grid layers (LossConfig.data_layer_weights)
     return F.interpolate(
         torch.rand(1, c, 8, 8, dtype=DT), size=(N, N), mode="bicubic", align_corners=False
     )
@@ -301,7 +301,7 @@ def test_input_shapes_are_checked():
 def test_inference_mode_first_then_training_works():
     # the app analyses pairs under inference_mode, then a finetune job trains in-process
     spec = GridSpec(extent_m=4.8, cell_m=0.15)  # a size no other test caches
-    g = torch.rand(1, 2, 32, 32)
+    g = torch.rand(1, 5, 32, 32)
     occ = torch.ones(1, 1, 32, 32)
     with torch.inference_mode():
         analyse_pair(

@@ -1,0 +1,208 @@
+"""The synthetic KITTI twin as a :class:`~flowcore.frame.Sequence`, and its writer.
+
+``TwinSequence("09")`` is twin 09 (seed 0): its poses, calibration, times and labels are
+analytic and written when it is opened; a scan and its ground truth are generated the first
+time a frame is asked for, written to the cache (``cache_dir()/twin/09-seed0/``, KITTI
+odometry layout) and read back from there afterwards (see :mod:`flowcore.sim.cache` for
+how a half-written cache is detected). :func:`write_sequence` writes the first N frames of
+a twin, of a twin along a KITTI poses file, or of a KITTI tracking replay, for
+``flowviz simulate``.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from flowcore.conventions import FRAME_DT_S, invert_se3
+from flowcore.errors import FlowvizError
+from flowcore.frame import Boxes, Frame, Sequence
+from flowcore.kitti.calib import write_odometry_calib
+from flowcore.kitti.labels import write_tracking_labels
+from flowcore.kitti.poses import write_poses
+from flowcore.kitti.times import write_times
+from flowcore.paths import cache_dir
+from flowcore.sim import build, recorded
+from flowcore.sim.cache import (
+    GENERATOR_VERSION,
+    TwinLayout,
+    clear_frames,
+    read_frame,
+    read_manifest,
+    write_frame,
+    write_manifest,
+)
+from flowcore.sim.labels import labels_for
+from flowcore.sim.parallel import render_frames
+from flowcore.sim.scenario import Scenario
+
+
+def make_scenario(
+    seq_id: str | int,
+    seed: int = 0,
+    *,
+    poses_path: str | Path | None = None,
+    replay: tuple[str | Path, str] | None = None,
+) -> Scenario:
+    """The scenario of a twin: procedural, along ``poses_path``, or replaying ``(root, tracking_seq)``."""
+    if poses_path is not None and replay is not None:
+        raise FlowvizError("give either a poses file or a tracking replay, not both")
+    if poses_path is not None:
+        return recorded.from_poses(seq_id, poses_path, seed)
+    if replay is not None:
+        root, tracking_seq = replay
+        return recorded.from_tracking(seq_id, root, tracking_seq, seed)
+    return build.procedural(seq_id, seed)
+
+
+def write_sequence_files(layout: TwinLayout, scenario: Scenario, n_frames: int) -> None:
+    """Poses, calibration, times and labels of frames ``[0, n_frames)``, then the manifest."""
+    T_world_from_cam0 = scenario.T_world_from_lidar[:n_frames] @ invert_se3(
+        scenario.calib.T_cam0_from_lidar
+    )
+    write_poses(layout.poses, T_world_from_cam0)
+    write_odometry_calib(layout.calib, scenario.calib)
+    write_times(layout.times, np.arange(n_frames) * FRAME_DT_S)
+    write_tracking_labels(layout.labels, labels_for(scenario, n_frames))
+    write_manifest(layout, _manifest(scenario, n_frames))
+
+
+def _manifest(scenario: Scenario, n_frames: int) -> dict:
+    return {
+        "version": GENERATOR_VERSION,
+        "seq": scenario.name,
+        "seed": scenario.seed,
+        "source": scenario.source,
+        "n_frames": n_frames,
+    }
+
+
+class TwinSequence(Sequence):
+    """Twin ``seq_id`` (00-21) with ``seed``, generated lazily.
+
+    Args:
+        root: folder of the KITTI layout (default ``cache_dir()/twin/<NN>-seed<S>``).
+
+    Raises:
+        SequenceNotFoundError: ``seq_id`` is not 00-21.
+    """
+
+    def __init__(self, seq_id: str | int, *, seed: int = 0, root: str | Path | None = None):
+        name, _ = build.parse_seq_id(seq_id)
+        self.name, self.seed = name, int(seed)
+        self.root = (
+            Path(root) if root is not None else cache_dir() / "twin" / f"{name}-seed{self.seed}"
+        )
+        self.scenario = build.procedural(name, self.seed)
+        self.layout = TwinLayout(self.root, name)
+        self.calib = self.scenario.calib
+        self._poses = self.scenario.T_world_from_lidar
+        if (
+            read_manifest(self.layout) != _manifest(self.scenario, len(self))
+            or not self._files_present()
+        ):
+            write_sequence_files(self.layout, self.scenario, len(self))
+        self._locks: dict[int, threading.Lock] = {}
+        self._locks_guard = threading.Lock()
+
+    def _files_present(self) -> bool:
+        return all(
+            p.is_file()
+            for p in (self.layout.poses, self.layout.calib, self.layout.times, self.layout.labels)
+        )
+
+    def __len__(self) -> int:
+        return len(self.scenario)
+
+    def poses(self) -> np.ndarray:
+        """(T, 4, 4) T_world_from_lidar, world = camera 0 of frame 0."""
+        return self._poses.copy()
+
+    def boxes(self, index: int) -> Boxes:
+        """Boxes of the agents near the ego in the lidar frame of frame ``index``."""
+        return self.scenario.boxes(self._check_index(index))
+
+    def frame(self, index: int) -> Frame:
+        i = self._check_index(index)
+        with self._lock(i):
+            got = read_frame(self.layout, i)
+            if got is None:
+                got = self.scenario.render(i)
+                write_frame(self.layout, i, *got)
+        points, gt = got
+        return Frame(
+            index=i,
+            points_lidar=points,
+            T_world_from_lidar=self._poses[i].copy(),
+            boxes=self.scenario.boxes(i),
+            timestamp_s=i * FRAME_DT_S,
+            gt=gt,
+        )
+
+    def _lock(self, i: int) -> threading.Lock:
+        with self._locks_guard:
+            return self._locks.setdefault(i, threading.Lock())
+
+
+def open_twin(seq_id: str | int, seed: int = 0) -> TwinSequence:
+    """Twin ``seq_id`` in the default cache."""
+    return TwinSequence(seq_id, seed=seed)
+
+
+def write_sequence(
+    seq_id: str | int,
+    out_dir: str | Path,
+    n_frames: int,
+    seed: int = 0,
+    poses_path: str | Path | None = None,
+    replay: tuple[str | Path, str] | None = None,
+    progress: bool = True,
+    workers: int | None = None,
+) -> Path:
+    """Write the first ``n_frames`` of a twin in KITTI odometry layout with ground truth.
+
+    The last written frame's ``points_next_lidar`` is NaN: its next pose is not written.
+
+    Args:
+        out_dir: the root of the layout (``out_dir/sequences/NN``, ``out_dir/poses/NN.txt``).
+        poses_path: lay the twin along this KITTI poses file.
+        replay: ``(tracking_root, "NNNN")`` to replay a KITTI tracking sequence.
+        progress: a tqdm bar on stderr.
+        workers: processes rendering frames (default: one per core; see
+            :mod:`flowcore.sim.parallel`). The files do not depend on it.
+
+    Raises:
+        FlowvizError: a bad sequence id, a missing poses file, ``n_frames`` out of range.
+    """
+    if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames <= 0:
+        raise FlowvizError(f"number of frames must be a positive integer, got {n_frames!r}")
+    scenario = make_scenario(seq_id, seed, poses_path=poses_path, replay=replay)
+    if n_frames > len(scenario):
+        raise FlowvizError(
+            f"twin {scenario.name} ({scenario.source}) has {len(scenario)} frames, asked for {n_frames}"
+        )
+    layout = TwinLayout(Path(out_dir), scenario.name)
+    clear_frames(layout)
+    write_sequence_files(layout, scenario, int(n_frames))
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=int(n_frames),
+        desc=f"twin {scenario.name}",
+        unit="scan",
+        file=sys.stderr,
+        disable=not progress,
+    )
+    render_frames(
+        scenario,
+        layout,
+        range(int(n_frames)),
+        last_index=int(n_frames) - 1,
+        workers=workers,
+        on_done=lambda i: bar.update(1),
+    )
+    bar.close()
+    return layout.root

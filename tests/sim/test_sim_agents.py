@@ -1,0 +1,71 @@
+"""Moving agents: enough traffic near the ego, plausible motion, nobody driving through anybody."""
+
+from __future__ import annotations
+
+import numpy as np
+from shapely import polygons
+
+from flowcore.sim.agents import box_corners
+from flowcore.sim.tracks import LaneGroup, StraightGroup, WalkGroup
+
+EGO_FOOTPRINT = polygons(np.array([[-2.4, -0.95], [2.3, -0.95], [2.3, 0.95], [-2.4, 0.95]]))
+
+
+def test_several_movers_near_the_ego_and_two_moving_cars_in_most_frames(twin09):
+    frames = range(0, len(twin09) - 1, 20)
+    cars, movers = [], []
+    for i in frames:
+        b = twin09.boxes(i)
+        p0, p1 = twin09.agent_poses(i), twin09.agent_poses(i + 1)
+        speed = np.linalg.norm(p1.centre[b.track_id] - p0.centre[b.track_id], axis=1) / 0.1
+        near = np.hypot(b.centre_lidar[:, 0], b.centre_lidar[:, 1]) < 30.0
+        moving = near & (speed > 0.5)
+        cars.append(int((moving & np.isin(b.cls, ["Car", "Van"])).sum()))
+        movers.append(int(moving.sum()))
+    assert np.mean(np.array(cars) >= 2) > 0.6
+    assert np.mean(np.array(movers) >= 3) > 0.6
+
+
+def test_traffic_kinds_and_directions(twin09):
+    kinds = {type(g) for g in twin09.agents.groups}
+    assert {LaneGroup, WalkGroup, StraightGroup} <= kinds
+    lanes = [
+        g
+        for g in twin09.agents.groups
+        if isinstance(g, LaneGroup) and g.road is twin09.world.plan.main
+    ]
+    assert {g.forward for g in lanes} == {True, False}  # with and against the ego
+    assert {"Car", "Van", "Cyclist", "Pedestrian"} <= set(twin09.agents.cls)
+
+
+def test_vehicle_motion_is_smooth_and_bounded(twin09):
+    t = np.arange(0, len(twin09)) * 0.1
+    p = twin09.agents.poses(t)
+    veh = np.isin(twin09.agents.cls, ["Car", "Van"])
+    v = np.linalg.norm(np.diff(p.centre[:, veh], axis=0), axis=2) / 0.1
+    both = p.alive[1:, veh] & p.alive[:-1, veh]
+    assert v[both].max() <= 15.0
+    a = np.abs(np.diff(v, axis=0)) / 0.1
+    assert a[both[1:] & both[:-1]].max() < 4.0
+
+
+def test_poses_at_any_time_alone_equal_poses_in_a_batch(twin09):
+    t = np.array([0.0, 12.3, 99.9])
+    batch = twin09.agents.poses(t)
+    for k, tk in enumerate(t):
+        one = twin09.agents.poses(float(tk))
+        np.testing.assert_array_equal(one.centre, batch.centre[k])
+        np.testing.assert_array_equal(one.alive, batch.alive[k])
+
+
+def test_nobody_overlaps_the_ego_and_vehicles_do_not_overlap(twin09):
+    for i in range(0, len(twin09), 10):
+        b = twin09.boxes(i)
+        if not len(b):
+            continue
+        polys = polygons(box_corners(b.centre_lidar, b.yaw_rad, b.size_lwh)[:, :4, :2])
+        assert not any(p.intersects(EGO_FOOTPRINT) for p in polys), i
+        veh = np.flatnonzero(np.isin(b.cls, ["Car", "Van"]))
+        for x in veh:
+            for y in veh[veh > x]:
+                assert not polys[x].intersects(polys[y]), (i, b.track_id[x], b.track_id[y])
