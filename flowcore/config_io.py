@@ -24,7 +24,9 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, *, where: str = "") -> 
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:
-        raise ValueError(f"unknown key(s) {unknown} in {where or cls.__name__}; allowed: {sorted(names)}")
+        raise ValueError(
+            f"unknown key(s) {unknown} in {where or cls.__name__}; allowed: {sorted(names)}"
+        )
     kwargs = {}
     for f in dataclasses.fields(cls):
         if f.name not in data:

@@ -56,7 +56,9 @@ def transform_points(T_a_from_b: np.ndarray, points_b: np.ndarray) -> np.ndarray
     return out
 
 
-def se3_from_xyz_rpy(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> np.ndarray:
+def se3_from_xyz_rpy(
+    x: float, y: float, z: float, roll: float, pitch: float, yaw: float
+) -> np.ndarray:
     """4x4 transform from translation (m) and roll/pitch/yaw (rad), R = Rz(yaw) Ry(pitch) Rx(roll)."""
     cr, sr = np.cos(roll), np.sin(roll)
     cp, sp = np.cos(pitch), np.sin(pitch)

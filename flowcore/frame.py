@@ -47,11 +47,21 @@ class Boxes:
     @staticmethod
     def empty() -> Boxes:
         return Boxes(
-            np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), np.zeros(0, dtype=object)
+            np.zeros((0, 3)),
+            np.zeros((0, 3)),
+            np.zeros(0),
+            np.zeros(0, np.int64),
+            np.zeros(0, dtype=object),
         )
 
     def select(self, keep: np.ndarray) -> Boxes:
-        return Boxes(self.centre_lidar[keep], self.size_lwh[keep], self.yaw_rad[keep], self.track_id[keep], self.cls[keep])
+        return Boxes(
+            self.centre_lidar[keep],
+            self.size_lwh[keep],
+            self.yaw_rad[keep],
+            self.track_id[keep],
+            self.cls[keep],
+        )
 
 
 @dataclass(frozen=True)
@@ -120,5 +130,7 @@ class Sequence(ABC):
 
     def _check_index(self, index: int) -> int:
         if not isinstance(index, (int, np.integer)) or not (0 <= index < len(self)):
-            raise IndexError(f"frame {index} out of range for sequence {self.name!r} with {len(self)} frames")
+            raise IndexError(
+                f"frame {index} out of range for sequence {self.name!r} with {len(self)} frames"
+            )
         return int(index)

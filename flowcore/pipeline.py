@@ -70,7 +70,7 @@ class PairResult:
             "motion_mask": self.motion_mask,
             "spatial_mask": self.spatial_mask,
         }
-        for name, layer in zip(self.grid_2.layer_names, self.grid_2.layers):
+        for name, layer in zip(self.grid_2.layer_names, self.grid_2.layers, strict=False):
             out[name] = layer
         if self.gt_flow is not None:
             out["gt_flow"] = self.gt_flow
@@ -127,7 +127,9 @@ class FlowPipeline:
         return cls(model=model, model_config=ckpt.model_config, checkpoint_path=path, **kwargs)
 
     @classmethod
-    def untrained(cls, model_config: ModelConfig | None = None, *, seed: int = 0, **kwargs) -> FlowPipeline:
+    def untrained(
+        cls, model_config: ModelConfig | None = None, *, seed: int = 0, **kwargs
+    ) -> FlowPipeline:
         cfg = model_config or ModelConfig()
         torch.manual_seed(seed)
         return cls(model=build_model(cfg).eval(), model_config=cfg, **kwargs)
@@ -185,7 +187,16 @@ class FlowPipeline:
 
     @torch.inference_mode()
     def _analyse(self, frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, bw) -> PairResult:
-        a = analyse_pair(x1, x2, fw, bw, occupancy_1=occ1, occupancy_2=occ2, config=self.loss_config, spec=self.spec)
+        a = analyse_pair(
+            x1,
+            x2,
+            fw,
+            bw,
+            occupancy_1=occ1,
+            occupancy_2=occ2,
+            config=self.loss_config,
+            spec=self.spec,
+        )
         flow_fw = fw[0].cpu().numpy()
         motion = a.motion_flow_fw[0].cpu().numpy()
         R = a.R_fw[0].cpu().numpy().astype(np.float64)
@@ -201,7 +212,11 @@ class FlowPipeline:
         if frame_1.gt is not None:
             gt = rasterise_gt(frame_1, frame_2, self.spec)
             gt_flow, gt_moving, gt_valid = gt.flow, gt.moving_mask, gt.valid
-            metrics.update(flow_errors(flow_fw, gt_flow, gt_valid, gt_moving, cell_m=self.spec.cell_m).as_dict())
+            metrics.update(
+                flow_errors(
+                    flow_fw, gt_flow, gt_valid, gt_moving, cell_m=self.spec.cell_m
+                ).as_dict()
+            )
             m_iou = moving_iou(a.masks["motion_fw"][0, 0].cpu().numpy(), gt_moving, gt_valid)
             metrics["moving_iou_pct"] = None if m_iou is None else 100.0 * m_iou
         return PairResult(

@@ -29,7 +29,9 @@ def validate_seq_id(seq: str, *, twin: bool) -> str:
         if not _TWIN_ID.match(seq) or seq not in TWIN_IDS:
             raise SequenceNotFoundError(f"no twin sequence {seq!r}; twin ids are 00-21")
     elif not _KITTI_ID.match(seq):
-        raise SequenceNotFoundError(f"invalid KITTI sequence id {seq!r}: expected NN (odometry) or NNNN (tracking)")
+        raise SequenceNotFoundError(
+            f"invalid KITTI sequence id {seq!r}: expected NN (odometry) or NNNN (tracking)"
+        )
     return seq
 
 

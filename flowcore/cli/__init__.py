@@ -18,11 +18,17 @@ from flowcore.errors import FlowvizError
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("app.cli_serve", "start the web app and the 3D viewer"),
-    "simulate": ("flowcore.cli.simulate", "write a synthetic KITTI twin sequence with ground truth"),
+    "simulate": (
+        "flowcore.cli.simulate",
+        "write a synthetic KITTI twin sequence with ground truth",
+    ),
     "gridmap": ("flowcore.cli.gridmap", "turn one Velodyne .bin scan into a multi-layer grid map"),
     "train": ("flowcore.cli.train", "train the flow network (runs under torchrun for DDP)"),
     "eval": ("flowcore.cli.evaluate", "Table I metrics of a checkpoint on a sequence"),
-    "eval-odometry": ("flowcore.cli.eval_odometry", "KITTI odometry metrics of two trajectory files"),
+    "eval-odometry": (
+        "flowcore.cli.eval_odometry",
+        "KITTI odometry metrics of two trajectory files",
+    ),
     "extract": ("flowcore.cli.extract", "recursive moving-object extraction"),
     "bench": ("flowcore.cli.bench", "timings against side-by-side references"),
 }

@@ -22,7 +22,9 @@ BENCHES = {
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("name", choices=sorted(BENCHES), help="what to time")
-    p.add_argument("--repeats", type=int, default=None, help="timed repetitions (default per benchmark)")
+    p.add_argument(
+        "--repeats", type=int, default=None, help="timed repetitions (default per benchmark)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 

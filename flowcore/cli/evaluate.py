@@ -29,7 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, default=None, help="KITTI root (odometry or tracking)")
     p.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped checkpoint")
     p.add_argument("--frames", default="0:200", help="A:B, B exclusive (default 0:200)")
-    p.add_argument("--baselines", action="store_true", help="add zero, DIS, Farneback, GT flow, KISS-ICP rows")
+    p.add_argument(
+        "--baselines", action="store_true", help="add zero, DIS, Farneback, GT flow, KISS-ICP rows"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
@@ -50,8 +52,15 @@ def run(args: argparse.Namespace) -> int:
         note = f"untrained weights ({exc})"
         print(f"flowviz eval: warning: {note}", file=sys.stderr)
     out = evaluate(seq, pipeline, frames=frames, baselines=args.baselines, progress=True)
-    out.update({"sequence": args.seq, "source": "kitti" if args.data else "twin", "frames": [frames.start, frames.stop],
-                "checkpoint": str(pipeline.checkpoint_path) if pipeline.checkpoint_path else None, "note": note})
+    out.update(
+        {
+            "sequence": args.seq,
+            "source": "kitti" if args.data else "twin",
+            "frames": [frames.start, frames.stop],
+            "checkpoint": str(pipeline.checkpoint_path) if pipeline.checkpoint_path else None,
+            "note": note,
+        }
+    )
     if args.json:
         print(json.dumps(out))
     else:

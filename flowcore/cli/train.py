@@ -17,9 +17,16 @@ from pathlib import Path
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", required=True, help="YAML config, or a shipped name: id1 ... id5")
     p.add_argument("--out", required=True, type=Path, help="run folder")
-    p.add_argument("--steps", type=int, default=None, help="step budget (overrides the schedule's epochs)")
+    p.add_argument(
+        "--steps", type=int, default=None, help="step budget (overrides the schedule's epochs)"
+    )
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="default cpu")
-    p.add_argument("--stop-after", type=int, default=None, help="end this invocation after N steps (resume later)")
+    p.add_argument(
+        "--stop-after",
+        type=int,
+        default=None,
+        help="end this invocation after N steps (resume later)",
+    )
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.pt")
     p.add_argument("--seed", type=int, default=None, help="override run.seed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -47,13 +54,32 @@ def run(args: argparse.Namespace) -> int:
     if args.out.exists() and not args.out.is_dir():
         raise FlowvizError(f"{args.out}: exists and is not a folder")
     if (args.out / "checkpoint.pt").exists() and not args.resume:
-        raise FlowvizError(f"{args.out}: holds a run already; pass --resume to continue it or choose another --out")
-    summary = train(config, args.out, steps=args.steps, device=args.device, resume=args.resume, progress=not args.no_progress,
-                    stop_after=args.stop_after)
+        raise FlowvizError(
+            f"{args.out}: holds a run already; pass --resume to continue it or choose another --out"
+        )
+    summary = train(
+        config,
+        args.out,
+        steps=args.steps,
+        device=args.device,
+        resume=args.resume,
+        progress=not args.no_progress,
+        stop_after=args.stop_after,
+    )
     if args.json:
-        print(json.dumps({"out": str(summary.out_dir), "steps_done": summary.steps_done, "total_steps": summary.total_steps,
-                          "final_checkpoint": str(summary.final_checkpoint) if summary.final_checkpoint else None,
-                          "last_terms": summary.last_terms}))
+        print(
+            json.dumps(
+                {
+                    "out": str(summary.out_dir),
+                    "steps_done": summary.steps_done,
+                    "total_steps": summary.total_steps,
+                    "final_checkpoint": str(summary.final_checkpoint)
+                    if summary.final_checkpoint
+                    else None,
+                    "last_terms": summary.last_terms,
+                }
+            )
+        )
     else:
         print(f"trained {summary.steps_done} steps -> {summary.final_checkpoint}", file=sys.stderr)
     return 0

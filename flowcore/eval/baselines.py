@@ -30,7 +30,9 @@ def zero_flow(inputs: PairInputs) -> tuple[torch.Tensor, torch.Tensor]:
     return z, z.clone()
 
 
-def layer_image_u8(grid, name: str = "max_height", *, range_m: float = MAX_HEIGHT_RANGE_M) -> np.ndarray:
+def layer_image_u8(
+    grid, name: str = "max_height", *, range_m: float = MAX_HEIGHT_RANGE_M
+) -> np.ndarray:
     """(H, W) uint8 image of one grid layer for OpenCV flow; empty cells are 0."""
     layer = grid.layers[list(grid.layer_names).index(name)]
     return np.clip(layer / range_m * 255.0, 0, 255).astype(np.uint8)
@@ -70,4 +72,9 @@ def gt_flow(inputs: PairInputs) -> tuple[torch.Tensor, torch.Tensor]:
     return torch.from_numpy(fw)[None].float(), torch.from_numpy(bw)[None].float()
 
 
-FLOW_BASELINES = {"zero": zero_flow, "dis": dis_flow, "farneback": farneback_flow, "gt_flow": gt_flow}
+FLOW_BASELINES = {
+    "zero": zero_flow,
+    "dis": dis_flow,
+    "farneback": farneback_flow,
+    "gt_flow": gt_flow,
+}

@@ -70,7 +70,9 @@ def _row(acc: MethodAccumulator, odo: dict, *, with_flow: bool) -> dict:
         "ms_per_pair": float(np.median(acc.ms)) if acc.ms else None,
         "epe_static": _weighted(acc.epe_static) if with_flow else None,
         "epe_moving": _weighted(acc.epe_moving) if with_flow else None,
-        "moving_iou_pct": float(np.mean(acc.moving_iou)) if (with_flow and acc.moving_iou) else None,
+        "moving_iou_pct": float(np.mean(acc.moving_iou))
+        if (with_flow and acc.moving_iou)
+        else None,
         "ate_m": odo.get("ate_m"),
         "rpe_m": odo.get("rpe_m"),
         "rpe_deg": odo.get("rpe_deg"),
@@ -85,7 +87,10 @@ def _odometry(seq: Sequence, frames: range, motions: list[np.ndarray]) -> dict:
     calib = getattr(seq, "calib", None)
     T_cam0_from_lidar = getattr(calib, "T_cam0_from_lidar", None)
     if T_cam0_from_lidar is not None:
-        gt, est = lidar_to_cam0_poses(gt, T_cam0_from_lidar), lidar_to_cam0_poses(est, T_cam0_from_lidar)
+        gt, est = (
+            lidar_to_cam0_poses(gt, T_cam0_from_lidar),
+            lidar_to_cam0_poses(est, T_cam0_from_lidar),
+        )
     idx = np.arange(frames.start, frames.stop)
     return compute_odometry_metrics(idx, gt, idx, est)
 
@@ -104,7 +109,13 @@ def evaluate(
         raise ValueError(f"need at least two frames, got {frames}")
     methods: dict[str, FlowFn | None] = {"model": None}
     if baselines:
-        methods.update({k: v for k, v in FLOW_BASELINES.items() if k != "gt_flow" or seq.frame(frames.start).gt is not None})
+        methods.update(
+            {
+                k: v
+                for k, v in FLOW_BASELINES.items()
+                if k != "gt_flow" or seq.frame(frames.start).gt is not None
+            }
+        )
     accs = {name: MethodAccumulator(name) for name in methods}
     bar = _bar(progress, len(frames) - 1, "eval")
     grids_prev = None
@@ -161,9 +172,16 @@ RowFormatter = Callable[[dict], str]
 
 def format_table(rows: list[dict]) -> str:
     """Readable table of the rows (None shown as '-')."""
-    cols = [("method", "method", "{}"), ("ARE 1e-3deg/m", "are_1e3_deg_per_m", "{:.1f}"), ("ATE %", "ate_pct", "{:.2f}"),
-            ("IoU %", "iou_pct", "{:.2f}"), ("ms", "ms_per_pair", "{:.1f}"), ("EPE st m", "epe_static", "{:.3f}"),
-            ("EPE mv m", "epe_moving", "{:.3f}"), ("mov IoU %", "moving_iou_pct", "{:.1f}")]
+    cols = [
+        ("method", "method", "{}"),
+        ("ARE 1e-3deg/m", "are_1e3_deg_per_m", "{:.1f}"),
+        ("ATE %", "ate_pct", "{:.2f}"),
+        ("IoU %", "iou_pct", "{:.2f}"),
+        ("ms", "ms_per_pair", "{:.1f}"),
+        ("EPE st m", "epe_static", "{:.3f}"),
+        ("EPE mv m", "epe_moving", "{:.3f}"),
+        ("mov IoU %", "moving_iou_pct", "{:.1f}"),
+    ]
     lines = [" | ".join(h for h, _, _ in cols)]
     for r in rows:
         lines.append(" | ".join("-" if r.get(k) is None else f.format(r[k]) for _, k, f in cols))

@@ -26,7 +26,9 @@ class PairAugmentation:
     shift_cols: int = 0
 
 
-def sample_augmentation(rng: np.random.Generator, config: AugmentConfig, *, cell_m: float) -> PairAugmentation:
+def sample_augmentation(
+    rng: np.random.Generator, config: AugmentConfig, *, cell_m: float
+) -> PairAugmentation:
     """Draw one augmentation from the configured ranges (identity when disabled)."""
     if not config.enabled:
         return PairAugmentation()

@@ -50,13 +50,20 @@ def save_checkpoint(
     state = {k: v.detach().cpu() for k, v in _unwrap(model).state_dict().items()}
     if half:
         state = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
-    payload = {"format": CHECKPOINT_FORMAT, "model_config": to_dict(model_config), "model_state": state, **extra}
+    payload = {
+        "format": CHECKPOINT_FORMAT,
+        "model_config": to_dict(model_config),
+        "model_state": state,
+        **extra,
+    }
     buf = io.BytesIO()
     torch.save(payload, buf)
     return atomic_write_bytes(path, buf.getvalue())
 
 
-def load_checkpoint(path: str | Path, *, expect_model: ModelConfig | None = None) -> LoadedCheckpoint:
+def load_checkpoint(
+    path: str | Path, *, expect_model: ModelConfig | None = None
+) -> LoadedCheckpoint:
     """Load and validate; raises CheckpointError saying which check failed."""
     path = Path(path)
     if not path.is_file():
@@ -65,9 +72,13 @@ def load_checkpoint(path: str | Path, *, expect_model: ModelConfig | None = None
     try:
         payload = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
     except Exception as exc:  # truncated zip, pickle of something else, random bytes
-        raise CheckpointError(f"{path}: not a readable checkpoint (truncated or corrupt?): {type(exc).__name__}") from None
+        raise CheckpointError(
+            f"{path}: not a readable checkpoint (truncated or corrupt?): {type(exc).__name__}"
+        ) from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path}: not a flowviz checkpoint (missing format tag {CHECKPOINT_FORMAT!r})")
+        raise CheckpointError(
+            f"{path}: not a flowviz checkpoint (missing format tag {CHECKPOINT_FORMAT!r})"
+        )
     try:
         model_config = from_dict(ModelConfig, payload["model_config"])
     except (KeyError, TypeError, ValueError) as exc:
@@ -78,19 +89,29 @@ def load_checkpoint(path: str | Path, *, expect_model: ModelConfig | None = None
             for k, v in to_dict(model_config).items()
             if to_dict(expect_model).get(k) != v
         }
-        raise CheckpointError(f"{path}: checkpoint is for another model configuration: {diff} (checkpoint, expected)")
+        raise CheckpointError(
+            f"{path}: checkpoint is for another model configuration: {diff} (checkpoint, expected)"
+        )
     state = payload.get("model_state")
     if not isinstance(state, dict) or not state:
         raise CheckpointError(f"{path}: checkpoint has no model weights")
-    bad = [k for k, v in state.items() if torch.is_tensor(v) and v.is_floating_point() and not torch.isfinite(v).all()]
+    bad = [
+        k
+        for k, v in state.items()
+        if torch.is_tensor(v) and v.is_floating_point() and not torch.isfinite(v).all()
+    ]
     if bad:
-        raise CheckpointError(f"{path}: checkpoint has non-finite (NaN/inf) weights in {bad[:3]}{'...' if len(bad) > 3 else ''}")
+        raise CheckpointError(
+            f"{path}: checkpoint has non-finite (NaN/inf) weights in {bad[:3]}{'...' if len(bad) > 3 else ''}"
+        )
     state = {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
     extra = {k: v for k, v in payload.items() if k not in ("format", "model_config", "model_state")}
     return LoadedCheckpoint(model_config, state, extra, path, hashlib.sha256(raw).hexdigest())
 
 
-def load_model(path: str | Path, *, expect_model: ModelConfig | None = None) -> tuple[torch.nn.Module, LoadedCheckpoint]:
+def load_model(
+    path: str | Path, *, expect_model: ModelConfig | None = None
+) -> tuple[torch.nn.Module, LoadedCheckpoint]:
     """Build the network of a checkpoint and load its weights (strict: every key must match)."""
     from flowcore.model import build_model
 

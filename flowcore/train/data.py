@@ -70,18 +70,24 @@ class PairSource:
             self._points.popitem(last=False)
         return pts
 
-    def sample(self, pair: int, aug: PairAugmentation) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def sample(
+        self, pair: int, aug: PairAugmentation
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Normalised layers (C,H,W) of both frames and their occupancy (1,H,W)."""
         k, i = self.pairs[pair]
         out = []
         for idx in (i, i + 1):
-            grid = compute_grid(rotate_points(self.points(k, idx), aug.yaw_rad), self.spec, config=self.grid_config)
+            grid = compute_grid(
+                rotate_points(self.points(k, idx), aug.yaw_rad), self.spec, config=self.grid_config
+            )
             x = shift_grid(normalise_layers(grid), aug.shift_rows, aug.shift_cols)
             out.append((x, (x[:1] > 0).astype(np.float32)))
         (x1, o1), (x2, o2) = out
         return x1, x2, o1, o2
 
-    def batch(self, step: int, *, batch_size: int, rank: int = 0, world_size: int = 1, seed: int = 0):
+    def batch(
+        self, step: int, *, batch_size: int, rank: int = 0, world_size: int = 1, seed: int = 0
+    ):
         """(g1, g2) (B, C, H, W) and occupancies (B, 1, H, W) of this step and rank."""
         items = []
         for k in range(batch_size):
@@ -89,7 +95,7 @@ class PairSource:
             rng = np.random.default_rng([seed, position, 1])
             aug = sample_augmentation(rng, self.augment, cell_m=self.spec.cell_m)
             items.append(self.sample(self.pair_index(position, seed), aug))
-        return tuple(torch.from_numpy(np.stack(parts)) for parts in zip(*items))
+        return tuple(torch.from_numpy(np.stack(parts)) for parts in zip(*items, strict=False))
 
 
 def _open_replay(tracking_seq: str, seed: int) -> Sequence:

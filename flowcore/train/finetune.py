@@ -33,7 +33,9 @@ class FinetuneReport:
 
 
 def _terms(result) -> dict[str, float]:
-    return {"total": float(result.total.detach())} | {k: float(v.detach()) for k, v in result.terms.items()}
+    return {"total": float(result.total.detach())} | {
+        k: float(v.detach()) for k, v in result.terms.items()
+    }
 
 
 def finetune_pair(
@@ -63,7 +65,16 @@ def finetune_pair(
     def loss():
         fw = model(x1, x2)
         bw = model(x2, x1)
-        return compute_losses(x1, x2, fw, bw, occupancy_1=occ1, occupancy_2=occ2, config=loss_config, spec=pipeline.spec)
+        return compute_losses(
+            x1,
+            x2,
+            fw,
+            bw,
+            occupancy_1=occ1,
+            occupancy_2=occ2,
+            config=loss_config,
+            spec=pipeline.spec,
+        )
 
     was_training = model.training
     model.train()
@@ -78,7 +89,9 @@ def finetune_pair(
             opt.zero_grad(set_to_none=True)
             if torch.isfinite(result.total):
                 result.total.backward()
-                grads_ok = all(p.grad is None or torch.isfinite(p.grad).all() for p in model.parameters())
+                grads_ok = all(
+                    p.grad is None or torch.isfinite(p.grad).all() for p in model.parameters()
+                )
             else:
                 grads_ok = False
             if grads_ok:
@@ -92,7 +105,10 @@ def finetune_pair(
                 bad = f"loss spike ({after['total']:.4g} > {spike_factor} x {before['total']:.4g})"
             if bad is not None:
                 model.load_state_dict(good)
-                report.rolled_back, report.reason = True, f"step {k + 1}: {bad}; rolled back to the last good weights"
+                report.rolled_back, report.reason = (
+                    True,
+                    f"step {k + 1}: {bad}; rolled back to the last good weights",
+                )
                 break
             report.terms_after = after
             report.curve.append({"step": k + 1, **after})

@@ -73,12 +73,24 @@ def train(
     out_dir = Path(out_dir)
     info = init_distributed(device)
     try:
-        return _train(config, out_dir, info, steps=steps, device=device, resume=resume, progress=progress, source=source, stop_after=stop_after)
+        return _train(
+            config,
+            out_dir,
+            info,
+            steps=steps,
+            device=device,
+            resume=resume,
+            progress=progress,
+            source=source,
+            stop_after=stop_after,
+        )
     finally:
         shutdown(info)
 
 
-def _train(config, out_dir, info: DistInfo, *, steps, device, resume, progress, source, stop_after=None) -> TrainSummary:
+def _train(
+    config, out_dir, info: DistInfo, *, steps, device, resume, progress, source, stop_after=None
+) -> TrainSummary:
     dev = device_for(device, info)
     if config.run.num_threads > 0:
         torch.set_num_threads(config.run.num_threads)
@@ -88,7 +100,9 @@ def _train(config, out_dir, info: DistInfo, *, steps, device, resume, progress, 
 
     model = build_model(config.model).to(dev)
     opt = torch.optim.Adam(
-        model.parameters(), lr=config.schedule.lr, betas=tuple(config.schedule.betas),
+        model.parameters(),
+        lr=config.schedule.lr,
+        betas=tuple(config.schedule.betas),
         weight_decay=config.schedule.weight_decay,
     )
     start = 0
@@ -112,7 +126,9 @@ def _train(config, out_dir, info: DistInfo, *, steps, device, resume, progress, 
     if progress and info.is_main:
         from tqdm import tqdm
 
-        bar = tqdm(total=total, initial=start, desc=f"train {config.name}", unit="step", file=sys.stderr)
+        bar = tqdm(
+            total=total, initial=start, desc=f"train {config.name}", unit="step", file=sys.stderr
+        )
     last_terms: dict[str, float] = {}
     skipped = 0
     initial_sha = parameter_sha256(model)
@@ -124,20 +140,35 @@ def _train(config, out_dir, info: DistInfo, *, steps, device, resume, progress, 
         for g in opt.param_groups:
             g["lr"] = lr
         sigma = config.blur.sigma_at(frac)
-        batch = source.batch(step, batch_size=config.schedule.batch_size, rank=info.rank, world_size=info.world_size, seed=config.run.seed)
+        batch = source.batch(
+            step,
+            batch_size=config.schedule.batch_size,
+            rank=info.rank,
+            world_size=info.world_size,
+            seed=config.run.seed,
+        )
         g1, g2, occ1, occ2 = (t.to(dev) for t in batch)
         g1b, g2b = blur_layers(g1, sigma), blur_layers(g2, sigma)
         net.train()
         flows_fw = net(g1b, g2b)
         flows_bw = net(g2b, g1b)
         result = compute_losses(
-            g1b, g2b, flows_fw, flows_bw, occupancy_1=occ1, occupancy_2=occ2, config=config.loss, spec=config.grid
+            g1b,
+            g2b,
+            flows_fw,
+            flows_bw,
+            occupancy_1=occ1,
+            occupancy_2=occ2,
+            config=config.loss,
+            spec=config.grid,
         )
         opt.zero_grad(set_to_none=True)
         if not _all_finite(result.total, info):
             skipped += 1  # a non-finite loss never reaches the weights
             if skipped > 10:
-                raise FlowvizError(f"training diverged: non-finite loss at {skipped} steps (last step {step})")
+                raise FlowvizError(
+                    f"training diverged: non-finite loss at {skipped} steps (last step {step})"
+                )
             continue
         result.total.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), config.schedule.grad_clip_norm)
@@ -146,12 +177,25 @@ def _train(config, out_dir, info: DistInfo, *, steps, device, resume, progress, 
         done = step + 1
         if info.is_main:
             if done % config.run.log_every == 0 or done == total:
-                rec = {"step": done, "loss": float(result.total.detach()), **last_terms, "lr": lr, "blur_sigma_cells": sigma,
-                       "step_s": round(time.perf_counter() - t0, 4)}
+                rec = {
+                    "step": done,
+                    "loss": float(result.total.detach()),
+                    **last_terms,
+                    "lr": lr,
+                    "blur_sigma_cells": sigma,
+                    "step_s": round(time.perf_counter() - t0, 4),
+                }
                 with open(out_dir / LOG, "a") as f:
                     f.write(json.dumps(rec) + "\n")
             if done % config.run.checkpoint_every == 0 or done in (total, end):
-                save_checkpoint(ckpt_path, model, config.model, optimizer=opt.state_dict(), step=done, name=config.name)
+                save_checkpoint(
+                    ckpt_path,
+                    model,
+                    config.model,
+                    optimizer=opt.state_dict(),
+                    step=done,
+                    name=config.name,
+                )
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(loss=f"{float(result.total.detach()):.4f}")
@@ -161,7 +205,9 @@ def _train(config, out_dir, info: DistInfo, *, steps, device, resume, progress, 
         if bar is not None:
             bar.close()
     barrier(info)
-    return TrainSummary(out_dir, end - start, total, final, last_terms, initial_sha, parameter_sha256(model))
+    return TrainSummary(
+        out_dir, end - start, total, final, last_terms, initial_sha, parameter_sha256(model)
+    )
 
 
 def _truncate_log(path: Path, *, keep_below: int) -> None:

@@ -19,7 +19,12 @@ config = load_train_config(Path(__file__).with_name("tiny.yaml"))
 source = PairSource(config.data, config.grid, augment=config.augment, sequences=[ToySequence(6)])
 summary = train(config, out / "run", steps=3, progress=False, source=source)
 rank = os.environ.get("RANK", "0")
-(out / f"rank{rank}.json").write_text(json.dumps({
-    "initial": summary.initial_params_sha256, "final": summary.final_params_sha256,
-    "world_size": os.environ.get("WORLD_SIZE"),
-}))
+(out / f"rank{rank}.json").write_text(
+    json.dumps(
+        {
+            "initial": summary.initial_params_sha256,
+            "final": summary.final_params_sha256,
+            "world_size": os.environ.get("WORLD_SIZE"),
+        }
+    )
+)

@@ -38,18 +38,26 @@ def test_log_has_every_term_and_config_is_written(tmp_path, config):
     assert [x["step"] for x in lines] == [1, 2]
     for key in ("loss", "data", "motion", "spatial", "mask_reg", "lr", "blur_sigma_cells"):
         assert key in lines[0]
-    assert (tmp_path / "config.yaml").is_file() and load_train_config(tmp_path / "config.yaml") == config
+    assert (tmp_path / "config.yaml").is_file() and load_train_config(
+        tmp_path / "config.yaml"
+    ) == config
     assert summary.final_checkpoint.is_file()
 
 
 def test_resume_matches_uninterrupted(tmp_path, config):
     full = train(config, tmp_path / "a", steps=4, progress=False, source=_source(config))
-    part = train(config, tmp_path / "b", steps=4, stop_after=2, progress=False, source=_source(config))
+    part = train(
+        config, tmp_path / "b", steps=4, stop_after=2, progress=False, source=_source(config)
+    )
     assert part.steps_done == 2 and part.final_checkpoint is None
-    resumed = train(config, tmp_path / "b", steps=4, resume=True, progress=False, source=_source(config))
+    resumed = train(
+        config, tmp_path / "b", steps=4, resume=True, progress=False, source=_source(config)
+    )
     assert resumed.steps_done == 2
     assert resumed.final_params_sha256 == full.final_params_sha256
-    log = [json.loads(x)["step"] for x in (tmp_path / "b" / "train_log.jsonl").read_text().splitlines()]
+    log = [
+        json.loads(x)["step"] for x in (tmp_path / "b" / "train_log.jsonl").read_text().splitlines()
+    ]
     assert log == [1, 2, 3, 4]
 
 
@@ -70,7 +78,9 @@ train(c, {out!r}, steps=int(sys.argv[1]), resume=True, progress=False, source=sr
 def test_sigkill_mid_run_resumes_to_same_weights(tmp_path, config):
     out = tmp_path / "killed"
     script = tmp_path / "run.py"
-    script.write_text(KILL_SCRIPT.format(here=str(Path(__file__).parent), tiny=str(TINY), out=str(out)))
+    script.write_text(
+        KILL_SCRIPT.format(here=str(Path(__file__).parent), tiny=str(TINY), out=str(out))
+    )
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen([sys.executable, str(script), "6"], env=env)
     deadline = time.time() + 120
@@ -134,4 +144,8 @@ def test_shipped_configs_load_and_differ_as_table_one():
     assert not cfgs[2].loss.use_motion and cfgs[3].loss.use_motion
     assert not cfgs[3].model.reduced_field and cfgs[4].model.reduced_field
     assert not cfgs[4].model.half_res and cfgs[5].model.half_res
-    assert cfgs[1].schedule.lr == 1e-5 and cfgs[1].schedule.epochs == 52 and cfgs[1].schedule.batch_size == 4
+    assert (
+        cfgs[1].schedule.lr == 1e-5
+        and cfgs[1].schedule.epochs == 52
+        and cfgs[1].schedule.batch_size == 4
+    )
