@@ -15,6 +15,8 @@ camera-0 frame when the sequence has a calibration, as the devkit does). Columns
 
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -149,16 +151,36 @@ def _kiss_icp_row(seq: Sequence, frames: range, *, progress: bool) -> dict:
     odom = KissICP(load_config(None))
     poses = []
     bar = _bar(progress, len(frames), "kiss-icp")
-    for i in frames:
-        pts = seq.frame(i).points_lidar[:, :3].astype(np.float64)
-        t0 = time.perf_counter()
-        odom.register_frame(pts, np.zeros(len(pts)))
-        acc.ms.append(1000.0 * (time.perf_counter() - t0))
-        poses.append(odom.last_pose.copy())
-        bar.update(1)
+    no_timestamps = np.zeros(0)  # per-point times of zeros would make its deskewing divide by 0
+    with _stdout_to_stderr():  # its C++ core prints warnings on fd 1, which holds our JSON
+        for i in frames:
+            pts = seq.frame(i).points_lidar[:, :3].astype(np.float64)
+            t0 = time.perf_counter()
+            odom.register_frame(pts, no_timestamps)
+            acc.ms.append(1000.0 * (time.perf_counter() - t0))
+            poses.append(odom.last_pose.copy())
+            bar.update(1)
     bar.close()
+    if not np.isfinite(np.stack(poses)).all():
+        row = _row(acc, {}, with_flow=False)
+        row["note"] = "kiss-icp produced non-finite poses"
+        return row
     acc.motions = [np.linalg.inv(poses[k + 1]) @ poses[k] for k in range(len(poses) - 1)]
     return _row(acc, _odometry(seq, frames, acc.motions), with_flow=False)
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Point file descriptor 1 at stderr for the block (C/C++ libraries print there)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def _bar(progress: bool, total: int, desc: str):
