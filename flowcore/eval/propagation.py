@@ -21,7 +21,7 @@ import numpy as np
 
 from flowcore.eval.box_iou import bev_iou, box_corners_bev
 from flowcore.frame import Boxes
-from flowcore.grid.spec import GridSpec, flow_cells_to_metres, flow_metres_to_cells
+from flowcore.grid.spec import GridSpec, flow_cells_to_metres
 
 
 def box_footprint_cells(
@@ -118,14 +118,12 @@ def ego_motion_flow_cells(T_2_from_1: np.ndarray, spec: GridSpec) -> np.ndarray:
     """(2, H, W) flow in cells of the rigid motion alone: f(x1) = R x1 + t - x1 (top view).
 
     The "boxes moved by ego motion" baseline; pass ``yaw_delta_rad`` = the motion's yaw to
-    :func:`propagate_boxes` to rotate them as well.
+    :func:`propagate_boxes` to rotate them as well. (The rigid flow itself is
+    :func:`flowcore.grid.gt.ego_flow_cells`.)
     """
-    T = np.asarray(T_2_from_1, dtype=np.float64)
-    if T.shape != (4, 4):
-        raise ValueError(f"expected T_2_from_1 (4,4), got {T.shape}")
-    xy = spec.cell_centres_xy()  # (H, W, 2)
-    flow_m = xy @ T[:2, :2].T + T[:2, 3] - xy
-    return flow_metres_to_cells(np.moveaxis(flow_m, -1, 0), spec.cell_m)
+    from flowcore.grid.gt import ego_flow_cells
+
+    return ego_flow_cells(T_2_from_1, spec)
 
 
 def tracking_iou(
