@@ -204,7 +204,11 @@ class FlowPipeline:
         T_2_from_1 = se2_to_se3(R, tvec)
         occ = occ1[0, 0].cpu().numpy() > 0
         yaw = float(np.arctan2(R[1, 0], R[0, 0]))
-        boxes_prop = propagate_boxes(frame_1.boxes, flow_fw, occ, self.spec, yaw_delta_rad=yaw)
+        # only boxes whose centre lies on the grid can be moved by its flow (labels reach 80 m)
+        _, _, on_grid = self.spec.xy_to_index(frame_1.boxes.centre_lidar[:, :2])
+        boxes_prop = propagate_boxes(
+            frame_1.boxes.select(on_grid), flow_fw, occ, self.spec, yaw_delta_rad=yaw
+        )
         metrics: dict[str, float | None] = {}
         iou, _ = tracking_iou(boxes_prop, frame_2.boxes)
         metrics["iou_pct"] = None if iou is None else 100.0 * iou
