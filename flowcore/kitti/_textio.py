@@ -8,8 +8,6 @@ and ``os.replace`` so that a reader (the app, a concurrent simulator) never sees
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -92,22 +90,10 @@ def fmt_row(values: np.ndarray) -> str:
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temp file in the same folder and ``os.replace``.
+    """Write ``data`` atomically (:func:`flowcore.fileio.atomic_write_bytes`)."""
+    from flowcore.fileio import atomic_write_bytes as _write
 
-    The parent folder is created when missing. Returns the path written.
-    """
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, p)
-    except BaseException:
-        # a failed write must not leave the temp file behind nor touch the old file
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return p
+    return _write(path, data)
 
 
 def atomic_write_lines(path: str | Path, lines: Sequence[str]) -> Path:

@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import tempfile
 import zipfile
 import zlib
 from pathlib import Path
 
 import numpy as np
 
+from flowcore.fileio import atomic_write_bytes
 from flowcore.frame import FrameGT
 
 
@@ -41,16 +40,8 @@ _GT_KEYS = ("instance_id", "velocity_world", "points_next_lidar")
 
 
 def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temp file in the same folder and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write ``data`` atomically (:func:`flowcore.fileio.atomic_write_bytes`)."""
+    atomic_write_bytes(path, data)
 
 
 def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
