@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import dataclasses
 import os
+import tempfile
 import socket
 import time
 from pathlib import Path
@@ -19,7 +20,13 @@ from pathlib import Path
 import pytest
 
 CHROMIUM = Path("/usr/bin/chromium")
-SCREENSHOTS = Path(__file__).resolve().parents[2] / "docs" / "screenshots"
+# docs/screenshots is refreshed only when asked (FLOWVIZ_SCREENSHOTS=docs); a plain test run
+# writes them to a temp folder, so running the tests never dirties the checkout.
+SCREENSHOTS = (
+    Path(__file__).resolve().parents[2] / "docs" / "screenshots"
+    if os.environ.get("FLOWVIZ_SCREENSHOTS") == "docs"
+    else Path(tempfile.gettempdir()) / "flowviz-screenshots"
+)
 ARGS = [
     "--headless",
     "--no-sandbox",
