@@ -12,8 +12,8 @@ from __future__ import annotations
 import base64
 import dataclasses
 import os
-import tempfile
 import socket
+import tempfile
 import time
 from pathlib import Path
 
