@@ -374,13 +374,16 @@ class AppState:
                 fut = Future()
                 self._inflight[key] = fut
                 pipeline = self._base_pipeline.with_loss_config(self._loss_config)
+                # while playing forward, frame index-1 was gridded as the previous pair's frame 2
+                prev = self.cache.peek(self._key(seq, index - 1)) if index > 1 else None
         if not owner:
             return fut.result()
         try:
             frame_1, frame_2 = self.frame(seq, index - 1), self.frame(seq, index)
             with self._compute_gate:
                 t0 = time.perf_counter()
-                result = pipeline.run(frame_1, frame_2)
+                grid_1 = prev.result.grid_2 if prev is not None else None
+                result = pipeline.run(frame_1, frame_2, grid_1=grid_1)
                 wall_ms = 1000.0 * (time.perf_counter() - t0)
             entry = CachedPair(result, key=key)
             with self.lock:

@@ -161,16 +161,19 @@ class FlowPipeline:
         frame_1: Frame,
         frame_2: Frame,
         *,
-        grids: tuple[GridMap, GridMap] | None = None,
+        grid_1: GridMap | None = None,
+        grid_2: GridMap | None = None,
         flow_fn: FlowFn | None = None,
     ) -> PairResult:
-        """The pair's result. ``grids`` reuses already computed grid maps of the two frames;
-        ``flow_fn`` replaces the network (baselines, ground truth) and gets the same
-        analysis, so every method is scored the same way."""
+        """The pair's result. ``grid_1`` / ``grid_2`` reuse grid maps already computed for
+        the frames (the previous pair's ``grid_2`` is this pair's ``grid_1``); ``flow_fn``
+        replaces the network (baselines, ground truth) and gets the same analysis, so every
+        method is scored the same way."""
         t: dict[str, float] = {}
         t0 = time.perf_counter()
-        g1, g2 = grids if grids is not None else (self.grids(frame_1), self.grids(frame_2))
-        t["grid"] = _ms(t0) if grids is None else 0.0
+        g1 = grid_1 if grid_1 is not None else self.grids(frame_1)
+        g2 = grid_2 if grid_2 is not None else self.grids(frame_2)
+        t["grid"] = _ms(t0)
         x1, occ1 = self.tensors(g1)
         x2, occ2 = self.tensors(g2)
         t0 = time.perf_counter()

@@ -19,13 +19,13 @@ import contextlib
 import os
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from flowcore.eval.baselines import FLOW_BASELINES
 from flowcore.eval.odometry_metrics import compute_odometry_metrics
+from flowcore.eval.propagation import tracking_iou
 from flowcore.eval.trajectory import chain_poses, lidar_to_cam0_poses
 from flowcore.frame import Sequence
 from flowcore.pipeline import FlowFn, FlowPipeline, PairResult
@@ -44,8 +44,6 @@ class MethodAccumulator:
     def add(self, r: PairResult, ms: float) -> None:
         self.motions.append(r.T_2_from_1)
         self.ms.append(ms)
-        from flowcore.eval.propagation import tracking_iou
-
         _, per_box = tracking_iou(r.boxes_propagated, r.boxes_current)
         self.ious.extend(float(v) for v in per_box if np.isfinite(v))
         m = r.metrics
@@ -120,16 +118,15 @@ def evaluate(
         )
     accs = {name: MethodAccumulator(name) for name in methods}
     bar = _bar(progress, len(frames) - 1, "eval")
-    grids_prev = None
-    frame_prev = seq.frame(frames.start)
+    frame_prev, grid_prev = seq.frame(frames.start), None
     for i in range(frames.start, frames.stop - 1):
         frame_next = seq.frame(i + 1)
-        g1 = grids_prev if grids_prev is not None else pipeline.grids(frame_prev)
-        g2 = pipeline.grids(frame_next)
-        for name, fn in methods.items():
-            r = pipeline.run(frame_prev, frame_next, grids=(g1, g2), flow_fn=fn)
+        grid_next = None
+        for name, fn in methods.items():  # every method sees the same two grids
+            r = pipeline.run(frame_prev, frame_next, grid_1=grid_prev, grid_2=grid_next, flow_fn=fn)
             accs[name].add(r, r.timings_ms["inference"])
-        frame_prev, grids_prev = frame_next, g2
+            grid_prev, grid_next = r.grid_1, r.grid_2
+        frame_prev, grid_prev = frame_next, grid_next
         bar.update(1)
     bar.close()
     rows = [_row(acc, _odometry(seq, frames, acc.motions), with_flow=True) for acc in accs.values()]
@@ -187,9 +184,6 @@ def _bar(progress: bool, total: int, desc: str):
     from tqdm import tqdm
 
     return tqdm(total=total, desc=desc, unit="pair", file=sys.stderr, disable=not progress)
-
-
-RowFormatter = Callable[[dict], str]
 
 
 def format_table(rows: list[dict]) -> str:

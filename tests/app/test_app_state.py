@@ -54,9 +54,9 @@ def test_concurrent_requests_for_one_pair_compute_it_once(state, monkeypatch):
     calls = []
     original = type(state.pipeline()).run
 
-    def counting_run(self, f1, f2):
+    def counting_run(self, f1, f2, **kwargs):
         calls.append((f1.index, f2.index))
-        return original(self, f1, f2)
+        return original(self, f1, f2, **kwargs)
 
     monkeypatch.setattr(type(state.pipeline()), "run", counting_run)
     out = []
