@@ -222,11 +222,75 @@ class SaveOut(BaseModel):
     model_version: int
 
 
+EXTRACT_MAX_DEPTH = 6
+ExtractFlow = Literal["model", "gt", "dis"]
+ExtractCells = Literal["occupied", "obstacles"]
+
+
 class ExtractRequest(Strict):
     seq: str | None = Field(default=None, max_length=32, pattern=r"^[A-Za-z0-9_-]+$")
-    frame: int = Field(ge=0, le=10_000_000)
-    modality: Literal["grid", "camera"] = "grid"
-    depth: int = Field(default=2, ge=1, le=8)
+    frame: int | None = Field(
+        default=None, ge=0, le=10_000_000, description="frame i = pair (i-1, i); default current"
+    )
+    modality: Literal["grid", "camera"] = Field(
+        default="grid", description="camera: not built yet (422)"
+    )
+    depth: int = Field(
+        default=2, ge=1, le=EXTRACT_MAX_DEPTH, description="levels incl. the ego motion"
+    )
+    flow: ExtractFlow = Field(
+        default="model",
+        description="model: the served network's flow; gt: the twin's ground truth; dis: DIS",
+    )
+    cells: ExtractCells = Field(
+        default="occupied",
+        description="cells to explain: every occupied cell, or those >= 0.3 m above ground",
+    )
+
+
+class ExtractMotionOut(BaseModel):
+    frame: str = Field(description="p2 = R p1 + t, frame 1's lidar frame -> frame 2's")
+    R: list[list[float | None]]
+    t_m: list[float | None]
+    yaw_deg: float | None
+    relative_to_ego: dict[str, float | None | list[float | None]] | None = Field(
+        description="inv(T_level0) T_level: the motion without the ego's, in frame 1's frame"
+    )
+
+
+class ExtractLevelOut(BaseModel):
+    level: int = Field(description="0 = ego motion (static world)")
+    motion: ExtractMotionOut
+    n_cells: int
+    n_inliers: int
+    n_candidate_cells: int
+    mean_residual_cells: float | None
+    mean_residual_m: float | None
+    colour: str = Field(description="#rrggbb of the level in mask.png")
+    gt_iou: float | None = Field(description="null without ground truth")
+    gt_instance: int | None
+    gt_moving: bool | None
+    t_err_m: float | None
+    yaw_err_deg: float | None
+    centroid_err_m: float | None
+    gt_static_fraction: float | None
+
+
+class ExtractOut(BaseModel):
+    seq: str
+    frame: int
+    pair: tuple[int, int]
+    modality: Literal["grid"]
+    flow: ExtractFlow
+    cells: ExtractCells
+    depth: int
+    model_version: int
+    levels: list[ExtractLevelOut]
+    stopped_early: bool
+    stop_reason: str | None
+    n_weighted_cells: int
+    n_unexplained_cells: int
+    mask_url: str = Field(description="PNG of the levels in their colours (frame 1's grid)")
 
 
 class ErrorOut(BaseModel):

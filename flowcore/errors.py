@@ -24,6 +24,17 @@ class DataFormatError(FlowvizError, ValueError):
         super().__init__(f"{where}: {problem}")
 
 
+class UnreadableFileError(DataFormatError):
+    """A file or folder that exists but cannot be read (permissions, an I/O error).
+
+    The message reads ``PATH: cannot be read (REASON)``, e.g. ``(Permission denied)``.
+    """
+
+    def __init__(self, path: str | Path, reason: str):
+        self.reason = reason
+        super().__init__(path, f"cannot be read ({reason})")
+
+
 class SequenceNotFoundError(FlowvizError, LookupError):
     """A sequence id or a data root that does not exist."""
 

@@ -1,32 +1,148 @@
-"""POST /api/extract: recursive moving-object extraction (DESIGN.md ``flowviz extract``).
+"""Recursive moving-object extraction (DESIGN.md ``flowviz extract``; flowcore.extract).
 
-flowcore has no extraction module yet; until it does this answers 501 with a JSON detail
-(after validating the request, so malformed bodies are still 422).
+``POST /api/extract`` runs the extraction on the pair (i-1, i) of the requested frame
+(default: the current sequence and frame) with the flow of the cached pair result: the
+served network's (``model``), the twin's ground truth (``gt``) or DIS on the result's grid
+maps (``dis``). ``GET /api/sequences/{seq}/frames/{i}/extract/mask.png`` is the levels
+coloured on frame i-1's grid (level 0 grey, each moving level its own colour, as
+``colour`` in the response says).
+
+Both, and the viewer's extraction panel, go through :func:`extraction_views`, memoised on
+the cached pair (as the view PNGs are) by flow source and depth, so they follow the model
+version and the pair's cache life; the computation runs under the entry's own lock, never
+the state's.
 """
 
 from __future__ import annotations
 
-import importlib.util
+import json
+from dataclasses import dataclass
+from typing import Annotated
 
-from fastapi import APIRouter, HTTPException
+import numpy as np
+from fastapi import APIRouter, HTTPException, Query, Response
 
-from app.deps import StateDep
-from app.schemas import ErrorOut, ExtractRequest
+from app.deps import FrameDep, StateDep
+from app.results import CachedPair
+from app.schemas import (
+    EXTRACT_MAX_DEPTH,
+    ErrorOut,
+    ExtractCells,
+    ExtractFlow,
+    ExtractOut,
+    ExtractRequest,
+)
+from app.state import AppState
+from flowcore.extract import extract_motions, levels_to_rgb
+from flowcore.extract.evaluate import score_pair
+from flowcore.extract.flows import flow_from_result
+from flowcore.extract.render import level_map_in_frame_2
+from flowcore.extract.report import extraction_record
+from flowcore.viz import encode_png
 
 router = APIRouter(tags=["extract"])
-EXTRACT_MODULE = "flowcore.extract"
 
-
-@router.post(
-    "/api/extract",
-    responses={501: {"model": ErrorOut}, 404: {"model": ErrorOut}, 409: {"model": ErrorOut}},
+ERRORS = {
+    404: {"model": ErrorOut},
+    409: {"model": ErrorOut, "description": "frame 0 has no pair"},
+    422: {"model": ErrorOut, "description": "bad body; camera modality; gt flow off the twin"},
+}
+CAMERA_NOT_BUILT = (
+    "modality 'camera': the camera extraction pipeline (paper Sec. IV) is not built yet; use 'grid'"
 )
-def extract(body: ExtractRequest, state: StateDep) -> dict:
-    seq = body.seq or state.current.seq
-    state.catalogue.entry(seq)
-    state.check_frame(seq, body.frame)
-    if importlib.util.find_spec(EXTRACT_MODULE) is None:
-        raise HTTPException(
-            501, f"extraction is not available yet: flowcore has no {EXTRACT_MODULE} module"
-        )
-    raise HTTPException(501, f"extraction is not wired into the app yet ({EXTRACT_MODULE} exists)")
+
+
+@dataclass(frozen=True)
+class ExtractionViews:
+    """What the router and the viewer show of one extraction (memoised on the pair).
+
+    record: :func:`extraction_record` (JSON-ready); png: the levels on frame 1's grid;
+    level_map_2: (H, W) int16 levels moved into frame 2's grid (the viewer's scan).
+    """
+
+    record: dict
+    png: bytes
+    level_map_2: np.ndarray
+    entry: CachedPair
+
+
+def _compute(state: AppState, entry: CachedPair, seq: str, frame: int, flow, cells, depth):
+    r = entry.result
+    f1, f2 = state.frame(seq, frame - 1), state.frame(seq, frame)
+    pf = flow_from_result(flow, r, f1, f2, cells=cells)
+    ex = extract_motions(pf.flow_cells, pf.weights, r.spec, depth=depth)
+    scores = score_pair(ex, f1, f2, r.spec) if f1.gt is not None else None
+    record = extraction_record(ex, scores, r.spec)
+    return record, encode_png(levels_to_rgb(ex)), level_map_in_frame_2(ex, r.spec)
+
+
+def extraction_views(
+    state: AppState, seq: str, frame: int, *, flow: str, depth: int, cells: str = "occupied"
+) -> ExtractionViews:
+    """The extraction of the pair (frame-1, frame), computed once per cached pair result,
+    flow source, cell selection and depth. Raises like :meth:`AppState.pair` (NoPair, FrameOutOfRange)
+    and FlowvizError (gt flow off the twin, no occupied cell)."""
+    entry = state.pair(seq, frame)
+    name = f"extract:{flow}:{cells}:{depth}"
+    made: dict = {}
+
+    def compute():
+        if not made:
+            made["v"] = _compute(state, entry, seq, frame, flow, cells, depth)
+        return made["v"]
+
+    raw = state.rendered(entry, f"{name}:json", lambda: json.dumps(compute()[0]).encode())
+    png = state.rendered(entry, f"{name}:png", lambda: compute()[1])
+    level_map_2 = state.rendered(entry, f"{name}:map2", lambda: compute()[2])
+    return ExtractionViews(json.loads(raw), png, level_map_2, entry)
+
+
+def mask_url(seq: str, frame: int, flow: str, cells: str, depth: int) -> str:
+    return (
+        f"/api/sequences/{seq}/frames/{frame}/extract/mask.png"
+        f"?depth={depth}&flow={flow}&cells={cells}"
+    )
+
+
+@router.post("/api/extract", response_model=ExtractOut, responses=ERRORS)
+def extract(body: ExtractRequest, state: StateDep) -> ExtractOut:
+    cur = state.current
+    seq = body.seq or cur.seq
+    state.catalogue.entry(seq)  # unknown sequence: 404
+    frame = body.frame
+    if frame is None:
+        if seq != cur.seq:
+            raise HTTPException(422, f"frame is required for a sequence ({seq!r}) not shown now")
+        frame = cur.frame
+    state.check_frame(seq, frame)  # out of range: 404
+    if body.modality == "camera":
+        raise HTTPException(422, CAMERA_NOT_BUILT)
+    views = extraction_views(state, seq, frame, flow=body.flow, depth=body.depth, cells=body.cells)
+    return ExtractOut(
+        seq=seq,
+        frame=frame,
+        pair=(frame - 1, frame),
+        modality="grid",
+        flow=body.flow,
+        cells=body.cells,
+        depth=body.depth,
+        model_version=views.entry.key.model_version,
+        mask_url=mask_url(seq, frame, body.flow, body.cells, body.depth),
+        **views.record,
+    )
+
+
+@router.get(
+    "/api/sequences/{seq}/frames/{i}/extract/mask.png",
+    responses={200: {"content": {"image/png": {}}}, **ERRORS},
+    response_class=Response,
+)
+def extract_mask_png(
+    frame: FrameDep,
+    state: StateDep,
+    depth: Annotated[int, Query(ge=1, le=EXTRACT_MAX_DEPTH)] = 2,
+    flow: Annotated[ExtractFlow, Query()] = "model",
+    cells: Annotated[ExtractCells, Query()] = "occupied",
+) -> Response:
+    views = extraction_views(state, frame.seq, frame.index, flow=flow, depth=depth, cells=cells)
+    return Response(views.png, media_type="image/png", headers={"Cache-Control": "no-cache"})

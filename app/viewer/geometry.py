@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flowcore.extract.render import level_palette
 from flowcore.frame import Boxes
 from flowcore.grid.spec import GridSpec
 from flowcore.pipeline import PairResult
@@ -84,6 +85,20 @@ def motion_colours(xyz: np.ndarray, motion_mask: np.ndarray, spec: GridSpec) -> 
     moving[inside] = motion_mask[row[inside], col[inside]] < 0.5
     out[inside] = STATIC_RGB
     out[moving] = MOVING_RGB
+    return out
+
+
+def level_colours(xyz: np.ndarray, level_map: np.ndarray, spec: GridSpec) -> np.ndarray:
+    """Per point: the colour of its cell's extraction level (flowcore.extract.render; level
+    0 grey, each moving level its own colour), dim blue-grey in no level or off the grid."""
+    row, col, inside = spec.xy_to_index(xyz[:, :2])
+    out = np.tile(OUTSIDE_RGB, (len(xyz), 1))
+    lab = np.full(len(xyz), -1, np.int64)
+    lab[inside] = level_map[row[inside], col[inside]]
+    has = lab >= 0
+    if has.any():
+        palette = level_palette(int(lab.max()) + 1)
+        out[has] = palette[lab[has] + 2]
     return out
 
 

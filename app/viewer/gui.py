@@ -17,6 +17,7 @@ import viser
 
 from app.jobs import MAX_FINETUNE_STEPS, FinetuneJob, JobConflict
 from app.model_store import SaveRefused
+from app.schemas import EXTRACT_MAX_DEPTH
 from app.state import LOSS_WEIGHT_FIELDS, MAX_FPS, MIN_FPS, AppState
 from app.viewer.scene import POINT_COLOURINGS, SceneOptions
 from app.views import FLOW_VIEWS, LAYER_VIEWS, MASK_VIEWS
@@ -25,6 +26,7 @@ from flowcore.pipeline import PairResult
 from flowcore.viz import FLOW_FULL_SCALE_CELLS, flow_legend
 
 GUI_IMAGE_PX = 200
+EXTRACT_FLOWS = ("model", "gt", "dis")
 WEIGHT_MAX = 10.0
 
 
@@ -60,6 +62,19 @@ class ViewerGui:
                 initial_value="max_height",
             )
             self.show_arrows = gui.add_checkbox("Flow arrows", True)
+        with gui.add_folder("Extraction"):
+            self.extract_on = gui.add_checkbox("Colour by level", False)
+            self.extract_depth = gui.add_slider(
+                "Depth", min=1, max=EXTRACT_MAX_DEPTH, step=1, initial_value=2
+            )
+            self.extract_flow = gui.add_dropdown("Flow", EXTRACT_FLOWS, initial_value="model")
+            self.extract_cells = gui.add_dropdown(
+                "Cells", ("occupied", "obstacles"), initial_value="occupied"
+            )
+            self.extract_info = gui.add_markdown(
+                "*recursive rigid-motion extraction: level 0 = ego motion (grey), then one "
+                "colour per moving object; tick the box to colour the scan and the grid*"
+            )
         with gui.add_folder("Numbers"):
             self.numbers = gui.add_markdown("*frame 0 has no pair: step to frame 1*")
         with gui.add_folder("Views"):
@@ -147,7 +162,15 @@ class ViewerGui:
             if not self._echo():
                 st.set_current(fps=float(self.fps_slider.value))
 
-        for handle in (self.point_colour, self.ground_view, self.show_arrows):
+        for handle in (
+            self.point_colour,
+            self.ground_view,
+            self.show_arrows,
+            self.extract_on,
+            self.extract_depth,
+            self.extract_flow,
+            self.extract_cells,
+        ):
             handle.on_update(lambda _: self._on_scene_option())
 
         for name, slider in self.weight_sliders.items():
@@ -261,7 +284,18 @@ class ViewerGui:
             point_colour=str(self.point_colour.value),
             ground_view=str(self.ground_view.value),
             show_arrows=bool(self.show_arrows.value),
+            extract_levels=bool(self.extract_on.value),
+            extract_depth=int(self.extract_depth.value),
+            extract_flow=str(self.extract_flow.value),
+            extract_cells=str(self.extract_cells.value),
         )
+
+    def show_extraction(self, record: dict | None, *, error: str | None = None) -> None:
+        """The Extraction panel's summary of one extraction (None: the panel is off)."""
+        if error is not None:
+            self.extract_info.content = f"**extraction not done:** {error}"
+        elif record is not None:
+            self.extract_info.content = extraction_markdown(record)
 
     def show_result(
         self,
@@ -339,6 +373,24 @@ def numbers_markdown(
     lines += [f"| {k} | {_fmt(v)} |" for k, v in result.metrics.items()]
     lines += ["", "| time | ms |", "|---|---|"]
     lines += [f"| {k} | {_fmt(v)} |" for k, v in result.timings_ms.items()]
+    return "\n".join(lines)
+
+
+def extraction_markdown(record: dict) -> str:
+    """A table of the levels of :func:`flowcore.extract.report.extraction_record`."""
+    lines = [
+        "| level | colour | cells | yaw deg | t m | gt IoU |",
+        "|---|---|---|---|---|---|",
+    ]
+    for lv in record["levels"]:
+        m = lv["motion"]
+        t = m["t_m"]
+        lines.append(
+            f"| {lv['level']} | `{lv['colour']}` | {lv['n_cells']} | {_fmt(m['yaw_deg'])} | "
+            f"({_fmt(t[0])}, {_fmt(t[1])}) | {_fmt(lv['gt_iou'])} |"
+        )
+    if record.get("stop_reason"):
+        lines += ["", f"*{record['stop_reason']}*"]
     return "\n".join(lines)
 
 

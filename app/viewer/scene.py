@@ -30,13 +30,25 @@ class SceneOptions:
     ground_view: str = "max_height"
     show_arrows: bool = True
     point_size: float = 0.06
+    # the Extraction panel: colour scan and grid by extraction level instead
+    extract_levels: bool = False
+    extract_depth: int = 2
+    extract_flow: str = "model"
+    extract_cells: str = "occupied"
 
 
 def scan_layer(
-    frame: Frame, result: PairResult | None, point_colour: str
+    frame: Frame,
+    result: PairResult | None,
+    point_colour: str,
+    *,
+    level_map_2: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The scan as drawn: subsampled float32 points and their colours (height or motion mask)."""
+    """The scan as drawn: subsampled float32 points and their colours (height or motion
+    mask; by extraction level when ``level_map_2``, the levels on frame 2's grid, is given)."""
     xyz = g.scan_points(frame.points_lidar)
+    if level_map_2 is not None and result is not None:
+        return xyz, g.level_colours(xyz, level_map_2, result.spec)
     if point_colour == "motion mask" and result is not None:
         return xyz, g.motion_colours(xyz, result.motion_mask, result.spec)
     return xyz, g.height_colours(xyz)

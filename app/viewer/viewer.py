@@ -14,11 +14,14 @@ from collections import OrderedDict
 
 import viser
 
+from app.routers.extract import extraction_views
 from app.state import AppState, NoPair, StateEvent
 from app.viewer.gui import ViewerGui, thumbnail
 from app.viewer.scene import SceneView, scan_layer
 from app.views import available_views
 from flowcore.conventions import invert_se3
+from flowcore.errors import FlowvizError
+from flowcore.extract.render import level_map_to_rgb
 
 log = logging.getLogger("flowviz.app")
 BUSY_AFTER_S = 1.0  # show the busy bar for redraws longer than this
@@ -116,8 +119,12 @@ class Viewer:
         if "scene" in pending:
             self.redraw()
 
-    def _scan(self, seq: str, index: int, entry, point_colour: str):
-        """The drawn scan of a frame, kept for the last few frames (scrubbing back is free)."""
+    def _scan(self, seq: str, index: int, entry, point_colour: str, level_map_2=None):
+        """The drawn scan of a frame, kept for the last few frames (scrubbing back is free).
+
+        ``point_colour`` names the colouring; with ``level_map_2`` (the Extraction panel)
+        it must name the extraction too (flow source and depth).
+        """
         key = (
             seq,
             index,
@@ -127,13 +134,38 @@ class Viewer:
         hit = self._scans.get(key)
         if hit is None:
             frame = self.state.frame(seq, index)
-            hit = scan_layer(frame, None if entry is None else entry.result, point_colour)
+            hit = scan_layer(
+                frame,
+                None if entry is None else entry.result,
+                point_colour,
+                level_map_2=level_map_2,
+            )
             self._scans[key] = hit
             while len(self._scans) > SCAN_CACHE_ENTRIES:
                 self._scans.popitem(last=False)
         else:
             self._scans.move_to_end(key)
         return hit
+
+    def _extraction(self, seq: str, index: int, entry, options):
+        """The Extraction panel's levels of the current pair, or None (panel off, no pair,
+        or not computable: the panel then says why)."""
+        if not options.extract_levels or entry is None:
+            return None
+        try:
+            views = extraction_views(
+                self.state,
+                seq,
+                index,
+                flow=options.extract_flow,
+                depth=options.extract_depth,
+                cells=options.extract_cells,
+            )
+        except FlowvizError as exc:
+            self.gui.show_extraction(None, error=str(exc))
+            return None
+        self.gui.show_extraction(views.record)
+        return views
 
     def redraw(self) -> None:
         """Draw the current frame: its scan, its pair result (computed if needed), the tracks."""
@@ -150,11 +182,22 @@ class Viewer:
                 entry = None
             result = None if entry is None else entry.result
             version = state.model_version if entry is None else entry.key.model_version
-            scan = self._scan(cur.seq, cur.frame, entry, options.point_colour)
+            levels = self._extraction(cur.seq, cur.frame, entry, options)
+            if levels is None:
+                scan = self._scan(cur.seq, cur.frame, entry, options.point_colour)
+            else:
+                colouring = (
+                    f"levels:{options.extract_flow}:{options.extract_cells}:{options.extract_depth}"
+                )
+                scan = self._scan(cur.seq, cur.frame, entry, colouring, levels.level_map_2)
             thumbnails: dict[str, object] = {}
             ground = None
             if entry is not None:
-                ground = state.view_rgb(entry, options.ground_view)
+                ground = (
+                    state.view_rgb(entry, options.ground_view)
+                    if levels is None
+                    else level_map_to_rgb(levels.level_map_2, len(levels.record["levels"]))
+                )
                 for name in available_views(result):
                     thumbnails[name] = state.rendered(
                         entry, f"thumb:{name}", lambda n=name: thumbnail(state.view_rgb(entry, n))

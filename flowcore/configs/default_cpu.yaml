@@ -5,10 +5,10 @@
 # compressed onto max_steps and a learning rate raised for the short budget.
 name: default_cpu
 model: {in_channels: 5, width_mult: 0.5, reduced_field: true, half_res: false}
-loss: {w_data: 1.0, w_motion: 1.0, w_spatial: 1.0, w_mask_reg: 1.0, use_motion: true, use_spatial: true}
+loss: {w_data: 1.0, w_motion: 0.003, w_spatial: 0.003, w_mask_reg: 1.0, use_occlusion: false, use_motion: true, use_spatial: true}
 grid: {extent_m: 38.4, cell_m: 0.15}
 data: {twin_sequences: ["00", "01", "02", "03", "04", "05", "06", "07"], frames_per_sequence: 150, seed: 0}
 blur: {enabled: true, sigma_start_cells: 2.0, sigma_end_cells: 0.5}
 augment: {enabled: true, rotation_deg: 10.0, translation_m: 3.5}
-schedule: {batch_size: 4, lr: 1.0e-04, lr_constant_epochs: 21, lr_halve_every_epochs: 10, epochs: 52, max_steps: 900}
+schedule: {batch_size: 4, lr: 3.0e-04, lr_constant_epochs: 21, lr_halve_every_epochs: 10, epochs: 52, max_steps: 900}
 run: {seed: 0, log_every: 1, checkpoint_every: 25, num_threads: 1}

@@ -43,6 +43,10 @@ class GridGT:
         T_2_from_1: (4, 4) float64 ego motion, when frame 2 was given.
         ego_flow: (2, H, W) float32 :func:`rigid_flow_cells` of ``T_2_from_1`` at every
             cell (the true motion flow), when frame 2 was given.
+        instance_id: (H, W) int32 per-cell instance: the most frequent
+            :attr:`FrameGT.instance_id` among the cell's points that have a known next
+            position (0 = static world, k > 0 = agent k; a tie goes to the smaller id);
+            -1 where not valid. Added for the extraction's evaluation (flowcore.extract).
     """
 
     flow: np.ndarray
@@ -50,6 +54,7 @@ class GridGT:
     valid: np.ndarray
     T_2_from_1: np.ndarray | None = None
     ego_flow: np.ndarray | None = None
+    instance_id: np.ndarray | None = None
 
 
 def rasterise_gt(
@@ -99,7 +104,8 @@ def rasterise_gt(
     flat = flat[use]
     d = (colrow_2 - colrow_1)[use]
     speed = np.linalg.norm(np.asarray(gt.velocity_world, dtype=np.float64)[use], axis=1)
-    moving = (np.asarray(gt.instance_id)[use] > 0) & (speed > config.moving_speed_mps)
+    ids = np.asarray(gt.instance_id)[use]
+    moving = (ids > 0) & (speed > config.moving_speed_mps)
 
     n_cells = spec.size * spec.size
     count = np.bincount(flat, minlength=n_cells)
@@ -127,6 +133,7 @@ def rasterise_gt(
         valid=valid.reshape(spec.shape).astype(np.float32),
         T_2_from_1=T_2_from_1,
         ego_flow=ego,
+        instance_id=_majority_instance(flat, ids, n_cells).reshape(spec.shape),
     )
 
 
@@ -190,3 +197,25 @@ def _cell_centres_xy(spec: GridSpec) -> np.ndarray:
     centres = spec.cell_centres_xy()
     centres.setflags(write=False)
     return centres
+
+
+def _majority_instance(flat: np.ndarray, ids: np.ndarray, n_cells: int) -> np.ndarray:
+    """(n_cells,) int32 most frequent id per flat cell index (ties: smaller id), -1 if none.
+
+    Sorting the (cell, id) pairs once finds the runs of equal pairs: O(N log N) for N
+    points, no per-cell Python loop.
+    """
+    out = np.full(n_cells, -1, dtype=np.int32)
+    if len(flat) == 0:
+        return out
+    order = np.lexsort((ids, flat))  # by cell, then by id
+    cell, inst = flat[order], ids[order]
+    start = np.flatnonzero(np.r_[True, (cell[1:] != cell[:-1]) | (inst[1:] != inst[:-1])])
+    counts = np.diff(np.r_[start, len(cell)])
+    run_cell, run_inst = cell[start], inst[start]
+    # per cell: largest count first, then the smaller id; the first run of a cell wins
+    best = np.lexsort((run_inst, -counts, run_cell))
+    run_cell, run_inst = run_cell[best], run_inst[best]
+    first = np.r_[True, run_cell[1:] != run_cell[:-1]]
+    out[run_cell[first]] = run_inst[first]
+    return out

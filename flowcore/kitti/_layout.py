@@ -2,19 +2,40 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from flowcore.errors import DataFormatError, SequenceNotFoundError
+from flowcore.kitti._textio import unreadable
 
 
 def require_root(root: str | Path) -> Path:
-    """``root`` as a Path; SequenceNotFoundError when missing or not a folder."""
+    """``root`` as a Path; SequenceNotFoundError when missing or not a folder,
+    UnreadableFileError when it cannot be listed."""
     r = Path(root)
-    if not r.exists():
+    try:
+        is_dir = r.is_dir()
+        exists = is_dir or r.exists()
+    except OSError as exc:  # a parent folder without permission
+        raise unreadable(r, exc) from None
+    if not exists:
         raise SequenceNotFoundError(f"{r}: KITTI data root does not exist")
-    if not r.is_dir():
+    if not is_dir:
         raise SequenceNotFoundError(f"{r}: KITTI data root is a file, expected a folder")
+    try:  # a root without read permission would look empty ("not a KITTI root")
+        with os.scandir(r):
+            pass
+    except OSError as exc:
+        raise unreadable(r, exc) from None
     return r
+
+
+def _list(folder: Path) -> list[Path]:
+    """The entries of ``folder``; UnreadableFileError when it cannot be listed."""
+    try:
+        return list(folder.iterdir())
+    except OSError as exc:
+        raise unreadable(folder, exc) from None
 
 
 def require_sequence_dir(path: Path, seq: str, *, available: list[str]) -> Path:
@@ -30,7 +51,9 @@ def not_found_message(path: Path, seq: str, available: list[str]) -> str:
 
 
 def subfolders(folder: Path) -> list[str]:
-    return sorted(p.name for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []
+    if not folder.is_dir():
+        return []
+    return sorted(p.name for p in _list(folder) if p.is_dir())
 
 
 def normalise_seq(seq: str | int, *, width: int) -> str:
@@ -40,10 +63,16 @@ def normalise_seq(seq: str | int, *, width: int) -> str:
 
 
 def read_rgb_image(path: Path):
-    """(H, W, 3) uint8 RGB; DataFormatError when OpenCV cannot decode it."""
+    """(H, W, 3) uint8 RGB; DataFormatError when OpenCV cannot decode it,
+    UnreadableFileError when it cannot be read."""
     import cv2  # imported here: reading labels and poses must not pay for OpenCV
+    import numpy as np
 
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:  # cv2.imread would only say "None" for a permission problem
+        raise unreadable(path, exc) from None
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if data else None
     if bgr is None:
         raise DataFormatError(path, "is not an image OpenCV can read")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
@@ -55,9 +84,11 @@ def numbered_files(folder: Path, suffix: str, *, width: int) -> list[Path]:
     Raises:
         DataFormatError: a file name that is not a frame number, or a missing number (the
             message names the first missing file).
+        UnreadableFileError: the folder cannot be listed.
     """
     by_number: dict[int, Path] = {}
-    for f in sorted(folder.glob(f"*{suffix}")):
+    # listed explicitly: Path.glob returns nothing, silently, for a folder it cannot read
+    for f in sorted(p for p in _list(folder) if p.name.endswith(suffix)):
         stem = f.name[: -len(suffix)]
         if not stem.isdigit():
             raise DataFormatError(f, f"file name is not a frame number ({width} digits{suffix})")

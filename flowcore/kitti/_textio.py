@@ -8,20 +8,47 @@ and ``os.replace`` so that a reader (the app, a concurrent simulator) never sees
 from __future__ import annotations
 
 import math
+import stat
 from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
-from flowcore.errors import DataFormatError
+from flowcore.errors import DataFormatError, UnreadableFileError
+
+
+def unreadable(path: str | Path, exc: OSError) -> UnreadableFileError:
+    """The error for an OSError met while reading ``path`` (the path the OS names wins)."""
+    where = exc.filename if exc.filename is not None else path
+    return UnreadableFileError(where, exc.strerror or type(exc).__name__)
+
+
+@contextmanager
+def os_errors_as_data_errors(path: str | Path) -> Iterator[None]:
+    """Turn an OSError raised inside (a folder that cannot be listed, a file that cannot be
+    opened, ``Path.is_dir`` on a path below a folder without permission) into
+    :class:`UnreadableFileError` naming the path, so that it reaches the CLI and the app
+    as a one-line message instead of a traceback."""
+    try:
+        yield
+    except OSError as exc:
+        raise unreadable(path, exc) from None
 
 
 def require_file(path: str | Path) -> Path:
-    """``path`` as a Path; DataFormatError when it does not exist or is not a regular file."""
+    """``path`` as a Path; DataFormatError when it does not exist, is not a regular file
+    (a folder, a FIFO or a device, which could block a reader), or cannot be examined."""
     p = Path(path)
-    if not p.exists():
-        raise DataFormatError(p, "does not exist")
-    if not p.is_file():
+    try:
+        mode = p.stat().st_mode
+    except (FileNotFoundError, NotADirectoryError):
+        raise DataFormatError(p, "does not exist") from None
+    except OSError as exc:
+        raise unreadable(p, exc) from None
+    if stat.S_ISDIR(mode):
+        raise DataFormatError(p, "is not a regular file (it is a folder)")
+    if not stat.S_ISREG(mode):
         raise DataFormatError(p, "is not a regular file")
     return p
 
@@ -39,6 +66,8 @@ def numbered_lines(path: str | Path) -> Iterator[tuple[int, list[str]]]:
         raise DataFormatError(
             p, f"is not an ASCII text file ({exc.reason} at byte {exc.start})"
         ) from None
+    except OSError as exc:  # permissions, an I/O error
+        raise unreadable(p, exc) from None
     lines = text.splitlines()
     while lines and not lines[-1].strip():
         lines.pop()

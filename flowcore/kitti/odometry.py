@@ -22,6 +22,7 @@ from flowcore.kitti._layout import (
     require_sequence_dir,
     subfolders,
 )
+from flowcore.kitti._textio import os_errors_as_data_errors
 from flowcore.kitti.calib import read_odometry_calib
 from flowcore.kitti.poses import read_poses
 from flowcore.kitti.times import read_times
@@ -46,6 +47,11 @@ class KittiOdometrySequence(Sequence):
     def __init__(self, root: str | Path, seq: str | int):
         self.root = require_root(root)
         self.name = normalise_seq(seq, width=2)
+        # a folder below the root without permission: one-line message, not a traceback
+        with os_errors_as_data_errors(self.root / "sequences" / self.name):
+            self._open()
+
+    def _open(self) -> None:
         seqs = self.root / "sequences"
         self.seq_dir = require_sequence_dir(seqs / self.name, self.name, available=subfolders(seqs))
         velodyne = self.seq_dir / "velodyne"
@@ -97,7 +103,8 @@ class KittiOdometrySequence(Sequence):
         i = self._check_index(index)
         T_world_from_lidar = self._poses()[i].copy()
         image_path = self.image_dir / f"{i:06d}.png"
-        has_image = image_path.is_file()
+        with os_errors_as_data_errors(image_path):
+            has_image = image_path.is_file()
         return Frame(
             index=i,
             points_lidar=read_velodyne_bin(self.scan_paths[i]),

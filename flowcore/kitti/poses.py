@@ -23,13 +23,19 @@ RIGID_TOL = 1e-3  # KITTI writes poses with 7 significant digits; R^T R - I stay
 
 
 def rigidity_problem(R: np.ndarray, *, tol: float = RIGID_TOL) -> str | None:
-    """Why a 3x3 matrix is not a rotation, or None when it is one within ``tol``."""
+    """Why a 3x3 matrix is not a rotation, or None when it is one within ``tol``.
+
+    A rotation has orthonormal columns (max |R^T R - I| <= tol) and det R = 1 (|det R - 1|
+    <= tol); det R = -1 is a reflection (a mirrored pose, e.g. a flipped axis).
+    """
     err = float(np.abs(R.T @ R - np.eye(3)).max())
     if err > tol:
         return f"rotation is not orthonormal: max |R^T R - I| = {err:.3g} > {tol:g}"
     det = float(np.linalg.det(R))
     if det < 0:
         return f"rotation is a reflection: det R = {det:.6g}"
+    if abs(det - 1.0) > tol:
+        return f"rotation is not rigid: det R = {det:.6g}, expected 1 within {tol:g}"
     return None
 
 

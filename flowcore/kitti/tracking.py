@@ -22,6 +22,7 @@ from flowcore.kitti._layout import (
     read_rgb_image,
     require_root,
 )
+from flowcore.kitti._textio import os_errors_as_data_errors
 from flowcore.kitti.boxes import labels_to_boxes
 from flowcore.kitti.calib import nearest_rigid, read_tracking_calib
 from flowcore.kitti.labels import TrackingLabels, empty_labels, read_tracking_labels
@@ -46,7 +47,11 @@ class KittiTrackingSequence(Sequence):
     def __init__(self, root: str | Path, seq: str | int, *, split: str = "training"):
         self.root = require_root(root)
         self.name = normalise_seq(seq, width=4)
-        base = self.root / split
+        # a folder below the root without permission: one-line message, not a traceback
+        with os_errors_as_data_errors(self.root / split):
+            self._open(self.root / split)
+
+    def _open(self, base: Path) -> None:
         oxts_path = base / "oxts" / f"{self.name}.txt"
         if not oxts_path.is_file():
             available = [p.stem for p in (base / "oxts").glob("*.txt")]
@@ -106,7 +111,8 @@ class KittiTrackingSequence(Sequence):
                 "does not exist (this tracking sequence has labels and poses but no Velodyne scans)",
             )
         image_path = self.image_dir / f"{i:06d}.png"
-        has_image = image_path.is_file()
+        with os_errors_as_data_errors(image_path):
+            has_image = image_path.is_file()
         return Frame(
             index=i,
             points_lidar=read_velodyne_bin(self.scan_paths[i]),

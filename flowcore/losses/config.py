@@ -23,6 +23,12 @@ class LossConfig:
 
     Attributes:
         w_data, w_motion, w_spatial: weight of each term's robust part m * rho(|r|^2).
+            Defaults 1, 0.003, 0.003, measured (docs/losses.md): rho is nearly L1, so the
+            motion and spatial terms send a gradient of about 1 per cell for any residual,
+            while the data term's, on sparse normalised height maps, is some 100x smaller
+            per cell. At weights 1 : 1 : 1 neither free flow maps nor the network leave
+            zero flow on one twin pair; at 0.03 free flow maps do and the network does not;
+            at 0.003 the network learns the pair (EPE 7.0 -> 1.1 cells in 250 steps).
         w_mask_reg: weight of the mask regulariser eps(m) of every term, applied on top of
             that term's weight (total = sum_T w_T (robust_T + w_mask_reg eps_T)), so a term
             with w_T = 0 vanishes with its regulariser.
@@ -36,6 +42,18 @@ class LossConfig:
             height layers alone put the minimum at the true flow. The network still sees
             all layers as input.
         occ_alpha1, occ_alpha2: forward-backward thresholds (cells^2 for alpha2).
+        use_occlusion: mask the data term with the forward-backward occlusion mask m_data.
+            The mask is hard (no gradient), so a cell that the flows make inconsistent
+            leaves the data term for free in the gradient; measured on one twin pair, a
+            randomly initialised network escapes into "everything occluded" long before
+            it finds the flow (docs/losses.md), so the default is off; switch it on to
+            finetune a network that already predicts the flow.
+        border: where a flow target leaves the grid. "empty" (default): the target reads
+            an empty cell (zero padding, the prior of a top-view map beyond its extent)
+            and the cell stays in the data term; a flow cannot escape its cost by leaving
+            the grid. "mask": the target is not visible (m_data = 0) and pays eps(0);
+            measured, that penalty (about 1 per cell) outweighs the data gain of the true
+            ego flow on a 128-cell grid, so the loss then prefers zero flow.
         use_motion: motion term and motion-derived spatial mask. False gives Table I's
             "no motion/spatial consistency": UnFlow's plain unmasked second-order
             smoothness weighted by w_spatial (ids 1 and 2).
@@ -50,13 +68,15 @@ class LossConfig:
     """
 
     w_data: float = 1.0
-    w_motion: float = 1.0
-    w_spatial: float = 1.0
+    w_motion: float = 0.003
+    w_spatial: float = 0.003
     w_mask_reg: float = 1.0
     pyramid_weights: tuple[float, ...] = UNFLOW_PYRAMID_WEIGHTS
     data_layer_weights: tuple[float, ...] = (0.0, 1.0, 1.0, 0.0, 0.0)
     occ_alpha1: float = OCC_ALPHA1
     occ_alpha2: float = OCC_ALPHA2
+    use_occlusion: bool = False
+    border: Literal["empty", "mask"] = "empty"
     use_motion: bool = True
     use_spatial: bool = True
     residual_unit: Literal["cells", "metres"] = "cells"
@@ -85,7 +105,10 @@ class LossConfig:
             raise ValueError(
                 f"LossConfig.pyramid_weights must be non-empty, finite, >= 0: {self.pyramid_weights}"
             )
+        if self.border not in ("empty", "mask"):
+            raise ValueError(f"LossConfig.border must be 'empty' or 'mask', got {self.border!r}")
         for name in (
+            "use_occlusion",
             "use_motion",
             "use_spatial",
             "stop_gradient_through_fit",

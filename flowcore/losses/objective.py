@@ -109,15 +109,20 @@ def _direction(
     h, w = flow_ab.shape[-2:]
     v: dict[str, torch.Tensor] = {}
 
-    # Data consistency (Sec. III-A). A cell whose flow leaves the grid has nothing to be
-    # compared with; it counts as not visible (m_data = 0) and pays the mask regulariser
-    # eps(0), like an occluded cell, and the mean runs over ALL cells. Averaging over the
+    # Data consistency (Sec. III-A), averaged over ALL cells. Averaging over the
     # border-valid cells only would let the network shrink that set for free: measured,
     # a data-only run pushed every flow off the grid within 80 steps (loss 0).
+    # With border "empty" a target outside the grid reads an empty cell (zero padding)
+    # and stays in the term; with "mask" it is not visible. See LossConfig.border.
     border = border_mask(flow_ab_full)
-    m_data = occlusion_mask(
-        flow_ab_full, flow_ba_full, alpha1=config.occ_alpha1, alpha2=config.occ_alpha2
-    ) * border
+    if config.use_occlusion:
+        m_data = occlusion_mask(
+            flow_ab_full, flow_ba_full, alpha1=config.occ_alpha1, alpha2=config.occ_alpha2
+        )
+    else:
+        m_data = torch.ones_like(border)
+    if config.border == "mask":
+        m_data = m_data * border
     data_on = config.w_data > 0
     with contextlib.nullcontext() if data_on else torch.no_grad():
         robust, reg = data_term(

@@ -275,11 +275,15 @@ def _bilinear_kernel(size: int) -> Tensor:
     return (t[:, None] * t[None, :]).float()
 
 
-def init_weights(model: nn.Module, *, leaky_slope: float, head_gain: float = 0.1) -> None:
+def init_weights(model: nn.Module, *, leaky_slope: float, head_gain: float = 0.0) -> None:
     """Kaiming-normal weights and zero biases (He et al. 2015, as FlowNet's PyTorch ports).
 
-    Flow heads are scaled by ``head_gain`` so an untrained net predicts small, non-zero flow
-    (warps start near identity); the 2-channel flow up-convolutions start as exact bilinear
+    Flow heads are scaled by ``head_gain``, by default 0: an untrained net predicts exactly
+    zero flow. Measured (docs/losses.md): with the heads' random output noise of about 0.1
+    cell, the motion and spatial terms, whose robustifier is nearly L1, send gradients some
+    100x larger than the data term's and self-supervised training does not leave zero
+    flow; from exactly zero flow their residuals, and so their gradients, start at zero
+    and the data term leads. The 2-channel flow up-convolutions start as exact bilinear
     2x upsamplers, so the coarse estimate reaches the next level unchanged at first.
     """
     for name, m in model.named_modules():

@@ -20,6 +20,7 @@ from flowcore.conventions import invert_se3, se3_from_xyz_rpy, transform_points
 from flowcore.frame import Boxes, Frame, Sequence
 from flowcore.grid.spec import GridSpec
 from flowcore.model import ModelConfig
+from flowcore.model.flownetc import init_weights
 from flowcore.pipeline import FlowPipeline
 
 SMALL_SPEC = GridSpec(extent_m=9.6, cell_m=0.15)
@@ -83,7 +84,11 @@ class StreetSequence(Sequence):
 
 
 def small_pipeline() -> FlowPipeline:
-    return FlowPipeline.untrained(ModelConfig(width_mult=0.25), spec=SMALL_SPEC, seed=0)
+    """Untrained, with small random flow heads (the default init predicts exactly zero
+    flow, which would make every flow view and weight change invisible to the tests)."""
+    pipeline = FlowPipeline.untrained(ModelConfig(width_mult=0.25), spec=SMALL_SPEC, seed=0)
+    init_weights(pipeline.model, leaky_slope=0.1, head_gain=0.1)
+    return pipeline
 
 
 def make_state(

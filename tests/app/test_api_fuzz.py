@@ -58,10 +58,6 @@ def _close_state():
 )
 def test_no_request_yields_a_server_error(case):
     response = case.call()
-    if case.path == "/api/extract" and response.status_code == 501:
-        # the one deliberate 5xx: flowcore has no extraction module yet (the detail says so)
-        assert "not available" in response.json()["detail"]
-        return
     assert response.status_code < 500, (
         case.method,
         case.formatted_path,
@@ -105,6 +101,9 @@ BODY_KEYS = st.sampled_from(
         "sigma_cells",
         "path",
         "depth",
+        "flow",
+        "modality",
+        "cells",
     ]
 )
 
@@ -137,8 +136,4 @@ def test_served_sequence_endpoints_never_fail_with_5xx(frame, view, method_url, 
         assert r.status_code < 500, (url, r.text[:200])
     method, url = method_url
     r = client.request(method, url, json=body)
-    assert r.status_code < 500 or (url == "/api/extract" and r.status_code == 501), (
-        url,
-        body,
-        r.text[:200],
-    )
+    assert r.status_code < 500, (url, body, r.text[:200])

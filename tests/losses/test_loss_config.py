@@ -11,7 +11,9 @@ def test_defaults_follow_the_paper_and_unflow():
     cfg = LossConfig()
     assert cfg.pyramid_weights == (12.7, 4.35, 3.9, 3.4, 1.1) == UNFLOW_PYRAMID_WEIGHTS
     assert (cfg.occ_alpha1, cfg.occ_alpha2) == (0.01, 0.5)
-    assert (cfg.w_data, cfg.w_motion, cfg.w_spatial, cfg.w_mask_reg) == (1.0, 1.0, 1.0, 1.0)
+    # The weights are measured, not the paper's (see LossConfig): data leads.
+    assert (cfg.w_data, cfg.w_motion, cfg.w_spatial, cfg.w_mask_reg) == (1.0, 0.003, 0.003, 1.0)
+    assert cfg.border == "empty" and not cfg.use_occlusion
     assert cfg.residual_unit == "cells" and cfg.stop_gradient_through_fit
 
 
@@ -22,6 +24,11 @@ def test_from_dict_round_trip_and_lists_become_tuples():
     assert cfg.pyramid_weights == (1.0, 2.0) and cfg.w_motion == 0.5 and not cfg.use_motion
     assert LossConfig.from_dict(cfg.to_dict()) == cfg
     assert LossConfig.from_dict({}) == LossConfig()
+
+
+def test_bad_border_is_rejected():
+    with pytest.raises(ValueError, match="border"):
+        LossConfig(border="wrap")
 
 
 def test_unknown_keys_are_rejected():

@@ -108,7 +108,7 @@ def test_car_gets_a_low_motion_mask_and_a_low_spatial_mask_on_its_border():
 
 def test_without_reweighting_the_car_biases_the_fit():
     g1, g2, fw, bw, occ, R, t = _car_pair()
-    plain = LossConfig(fit_weights="occupancy", fit_reweight_iters=0)
+    plain = LossConfig(fit_weights="occupancy", fit_reweight_iters=0, use_occlusion=True)
     res = analyse_pair(
         g1, g2, fw, bw, occupancy_1=occ, occupancy_2=_ones(), config=plain, spec=SPEC
     )
@@ -187,12 +187,13 @@ def test_zero_weights_remove_terms():
     g1, g2, *_ = _static_pair()
     fw, bw = _pyramid((64, 32))
     kw = dict(occupancy_1=_ones(), occupancy_2=_ones(), spec=SPEC)
-    base = compute_losses(g1, g2, fw, bw, config=LossConfig(), **kw)
-    no_motion = compute_losses(g1, g2, fw, bw, config=LossConfig(w_motion=0.0), **kw)
+    unit = LossConfig(w_motion=1.0, w_spatial=1.0)  # each term's regulariser enters unscaled
+    base = compute_losses(g1, g2, fw, bw, config=unit, **kw)
+    no_motion = compute_losses(g1, g2, fw, bw, config=replace(unit, w_motion=0.0), **kw)
     assert no_motion.terms["motion_weighted"] == 0
     expected = base.total - base.terms["motion_weighted"] - base.terms["mask_reg_motion"]
     torch.testing.assert_close(no_motion.total, expected)
-    no_reg = compute_losses(g1, g2, fw, bw, config=LossConfig(w_mask_reg=0.0), **kw)
+    no_reg = compute_losses(g1, g2, fw, bw, config=replace(unit, w_mask_reg=0.0), **kw)
     torch.testing.assert_close(no_reg.total, base.total - base.terms["mask_reg"])
     nothing = compute_losses(
         g1, g2, fw, bw, config=LossConfig(w_data=0.0, w_motion=0.0, w_spatial=0.0), **kw

@@ -1,5 +1,8 @@
 """Overfitting one twin pair with the self-supervised losses (no ground truth in the loss)
-halves the end-point error against the twin's ground-truth flow."""
+halves the end-point error against the twin's ground-truth flow.
+
+History: with weights 1 : 1 : 1, random flow heads and off-grid targets paying eps(0),
+this stayed at EPE ~7 cells (docs/losses.md); the defaults now learn it."""
 
 from __future__ import annotations
 
@@ -25,13 +28,6 @@ def _epe(flow: torch.Tensor, gt, valid) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="known open problem (issue 3): after 250 self-supervised steps on one twin pair the "
-    "network's EPE moves from 7.1 to ~7.0 cells, not half; a free constant flow under the same "
-    "loss does converge to the GT, so the loss landscape is right and the network finds another "
-    "minimum. strict: this test fails loudly the day it starts passing.",
-)
 def test_few_hundred_steps_halve_epe_on_one_pair():
     torch.manual_seed(0)
     seq = open_twin("09")
@@ -40,10 +36,10 @@ def test_few_hundred_steps_halve_epe_on_one_pair():
     x1 = torch.from_numpy(normalise_layers(compute_grid(f1.points_lidar, SPEC)))[None]
     x2 = torch.from_numpy(normalise_layers(compute_grid(f2.points_lidar, SPEC)))[None]
     o1, o2 = (x1[:, :1] > 0).float(), (x2[:, :1] > 0).float()
-    b1, b2 = blur_layers(x1, 1.0), blur_layers(x2, 1.0)
+    b1, b2 = blur_layers(x1, 2.0), blur_layers(x2, 2.0)
     model = build_model(ModelConfig(width_mult=0.25, reduced_field=True))
-    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
-    cfg = LossConfig()
+    opt = torch.optim.Adam(model.parameters(), lr=3e-4)
+    cfg = LossConfig()  # the defaults: see LossConfig for the measured weights
     with torch.no_grad():
         before = _epe(upsample_flow(model(x1, x2)[0], SPEC.shape), gt.flow, gt.valid)
     for _ in range(250):

@@ -10,6 +10,7 @@ import torch
 
 from flowcore.model import FlowNetC, ModelConfig, build_model, upsample_flow
 from flowcore.model.correlation import correlation_reference
+from flowcore.model.flownetc import init_weights
 
 CONFIGS = {
     "full": ModelConfig(width_mult=0.25),
@@ -79,11 +80,15 @@ def test_flows_are_head_outputs_times_stride(name, level):
     torch.testing.assert_close(flows[0], raw["flow"][:, :, :h, :w] * 2**level)
 
 
-def test_untrained_flow_is_small_but_not_zero():
+def test_untrained_flow_is_exactly_zero_and_small_with_a_head_gain():
+    # Zero flow heads by default (init_weights explains why); a head gain gives small noise.
     torch.manual_seed(0)
     model = build_model(ModelConfig(width_mult=0.5)).eval()
+    grids = _grids(1, 128, 128)
     with torch.no_grad():
-        flows = model(*_grids(1, 128, 128))
+        assert all(torch.all(f == 0) for f in model(*grids))
+        init_weights(model, leaky_slope=0.1, head_gain=0.1)
+        flows = model(*grids)
     mean_abs = [f.abs().mean().item() for f in flows]
     assert all(1e-3 < m < 2.0 for m in mean_abs), mean_abs
 
@@ -124,6 +129,7 @@ def test_bf16_autocast_returns_float32_flows():
 
 def test_backward_gives_finite_gradients_everywhere():
     model = build_model(ModelConfig(width_mult=0.25, reduced_field=True, half_res=True))
+    init_weights(model, leaky_slope=0.1, head_gain=0.1)  # zero heads pass no input gradient
     g1, g2 = _grids(2, 48, 40)
     g1.requires_grad_(True)
     flows = model(g1, g2)

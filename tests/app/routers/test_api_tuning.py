@@ -99,8 +99,65 @@ def test_save_as_over_the_api(client, tmp_path):
     assert client.post("/api/model/save", json={}).status_code == 422
 
 
-def test_extract_validates_then_says_it_is_not_available(client):
-    r = client.post("/api/extract", json={"frame": 1})
-    assert r.status_code == 501 and "not available" in r.json()["detail"]
-    assert client.post("/api/extract", json={"frame": 99}).status_code == 404
-    assert client.post("/api/extract", json={"frame": 1, "depth": 0}).status_code == 422
+def test_extract_on_the_current_frame_with_the_model_flow(client):
+    from flowcore.viz.png import decode_png
+
+    r = client.post("/api/extract", json={"depth": 3})
+    assert r.status_code == 200, r.text
+    d = r.json()
+    assert (d["seq"], d["frame"], d["pair"], d["flow"]) == ("09", 1, [0, 1], "model")
+    levels = d["levels"]
+    assert 1 <= len(levels) <= 3 and levels[0]["level"] == 0
+    assert d["stopped_early"] == (len(levels) < 3) == (d["stop_reason"] is not None)
+    lv0 = levels[0]
+    assert len(lv0["motion"]["R"]) == 2 and len(lv0["motion"]["t_m"]) == 2
+    assert lv0["n_cells"] > 0 and lv0["gt_iou"] is None  # the street has no ground truth
+    assert lv0["colour"].startswith("#")
+    png = client.get(d["mask_url"])
+    assert png.status_code == 200 and png.headers["content-type"] == "image/png"
+    assert decode_png(png.content).shape == (64, 64, 3)  # the app tests' 64 x 64 grid
+    # memoised on the cached pair: the same answer again
+    assert client.post("/api/extract", json={"frame": 1, "depth": 3}).json() == d
+
+
+def test_extract_with_dis_flow_and_its_mask(client):
+    r = client.post("/api/extract", json={"frame": 2, "flow": "dis", "depth": 2})
+    assert r.status_code == 200, r.text
+    assert r.json()["flow"] == "dis" and r.json()["pair"] == [1, 2]
+    url = "/api/sequences/09/frames/2/extract/mask.png?depth=2&flow=dis&cells=occupied"
+    assert r.json()["mask_url"] == url
+    assert client.get(url).status_code == 200
+    ob = client.post("/api/extract", json={"frame": 2, "flow": "dis", "cells": "obstacles"})
+    assert ob.status_code == 200 and ob.json()["cells"] == "obstacles"
+    assert ob.json()["levels"][0]["n_cells"] <= r.json()["levels"][0]["n_cells"]
+
+
+@pytest.mark.parametrize(
+    ("body", "status", "text"),
+    [
+        ({"frame": 1, "modality": "camera"}, 422, "not built yet"),
+        ({"frame": 1, "flow": "gt"}, 422, "no ground truth"),
+        ({"frame": 0}, 409, "no previous frame"),
+        ({"frame": 99}, 404, "out of range"),
+        ({"frame": 1, "seq": "zz"}, 404, "zz"),
+        ({"frame": 1, "depth": 0}, 422, None),
+        ({"frame": 1, "depth": 7}, 422, None),
+        ({"frame": 1, "flow": "farneback"}, 422, None),
+        ({"frame": 1, "cells": "ground"}, 422, None),
+        ({"frame": 1, "nope": 1}, 422, None),
+    ],
+)
+def test_bad_extract_requests_are_4xx_json(client, body, status, text):
+    r = client.post("/api/extract", json=body)
+    assert r.status_code == status, r.text
+    if text is not None:
+        assert text in str(r.json()["detail"])
+
+
+def test_extract_mask_png_checks_its_parameters(client):
+    base = "/api/sequences/09/frames"
+    assert client.get(f"{base}/1/extract/mask.png?depth=9").status_code == 422
+    assert client.get(f"{base}/1/extract/mask.png?flow=x").status_code == 422
+    assert client.get(f"{base}/0/extract/mask.png").status_code == 409
+    assert client.get(f"{base}/99/extract/mask.png").status_code == 404
+    assert client.get(f"{base}/1/extract/mask.png?flow=gt").status_code == 422

@@ -1,0 +1,199 @@
+"""``flowviz extract --seq 09 --frame I --modality grid|camera --depth K --out DIR [--json]``.
+
+Recursive moving-object extraction (paper Sec. IV; flowcore.extract) on the pair
+(I-1, I), as the app's frame I: the flow f_{2<-1} from frame I-1 to frame I, then up to K
+rigid motions, level 0 the ego motion. Writes ``DIR/level_<k>.png`` (the level's mask:
+255 in it, 0 elsewhere; frame I-1's grid, forward up), ``DIR/levels.png`` (all levels in
+their colours) and ``DIR/extract.json`` (what ``--json`` prints).
+
+``--flow model`` (default) takes the network's flow (the shipped checkpoint or
+``--checkpoint``; without either, untrained weights with a warning, as ``flowviz eval``
+does); ``--flow gt`` the twin's rasterised ground truth; ``--flow dis`` the DIS optical
+flow baseline. On the twin every level is scored against the ground truth (``gt_iou``
+and motion errors); elsewhere those are null. ``--modality camera`` is not built yet
+and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from flowcore.errors import FlowvizError
+
+FLOW_CHOICES = ("model", "gt", "dis")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seq", required=True, help="sequence id (twin NN when no --data)")
+    p.add_argument("--data", type=Path, default=None, help="KITTI root (odometry or tracking)")
+    p.add_argument(
+        "--frame", type=int, required=True, help="frame I >= 1: the pair (I-1, I), as in the app"
+    )
+    p.add_argument("--modality", choices=("grid", "camera"), default="grid")
+    p.add_argument("--depth", type=int, default=3, help="levels incl. the ego motion (default 3)")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument(
+        "--flow", choices=FLOW_CHOICES, default="model", help="flow source (default model)"
+    )
+    p.add_argument(
+        "--cells",
+        choices=("occupied", "obstacles"),
+        default="occupied",
+        help="cells to explain: every occupied cell (default) or those >= 0.3 m above ground",
+    )
+    p.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped checkpoint")
+    p.add_argument("--extent", type=float, default=60.0, help="grid side in metres (default 60)")
+    p.add_argument("--cell", type=float, default=0.15, help="cell size in metres (default 0.15)")
+    p.add_argument(
+        "--threshold",
+        type=float,
+        default=None,
+        help="inlier residual threshold in cells (default: ExtractConfig's, 0.5)",
+    )
+    p.add_argument("--min-cells", type=int, default=None, help="smallest level (default 8)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def _config(args):
+    from flowcore.extract import ExtractConfig
+
+    kw = {}
+    if args.threshold is not None:
+        kw["inlier_threshold"] = args.threshold
+    if args.min_cells is not None:
+        kw["min_cells"] = args.min_cells
+    try:
+        return ExtractConfig(**kw)
+    except ValueError as exc:
+        raise FlowvizError(f"--threshold/--min-cells: {exc}") from None
+
+
+def _pipeline(args, spec):
+    from flowcore.pipeline import FlowPipeline
+
+    try:
+        return FlowPipeline.from_checkpoint(args.checkpoint, spec=spec), None
+    except FlowvizError as exc:
+        if args.checkpoint is not None:
+            raise
+        note = f"untrained weights ({exc})"
+        print(f"flowviz extract: warning: {note}", file=sys.stderr)
+        return FlowPipeline.untrained(spec=spec), note
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.modality == "camera":
+        raise FlowvizError(
+            "--modality camera: the camera extraction pipeline (paper Sec. IV) is not built "
+            "yet; use --modality grid"
+        )
+    if args.depth < 1:
+        raise FlowvizError(f"--depth {args.depth}: must be >= 1 (1 = the ego motion only)")
+    from flowcore.extract import extract_motions
+    from flowcore.extract.evaluate import score_pair
+    from flowcore.extract.flows import pair_flow
+    from flowcore.extract.report import extraction_record
+    from flowcore.grid.spec import GridSpec
+    from flowcore.sources import open_sequence
+
+    try:
+        spec = GridSpec(extent_m=args.extent, cell_m=args.cell)
+    except ValueError as exc:
+        raise FlowvizError(f"--extent/--cell: {exc}") from None
+    config = _config(args)
+    seq = open_sequence(args.seq, args.data)
+    if not 1 <= args.frame < len(seq):
+        raise FlowvizError(
+            f"--frame {args.frame}: need 1 <= I < {len(seq)} (frame I is the pair (I-1, I); "
+            "frame 0 has no previous frame)"
+        )
+    if args.out.exists() and not args.out.is_dir():
+        raise FlowvizError(f"{args.out}: --out must be a directory")
+    frame_1, frame_2 = seq.frame(args.frame - 1), seq.frame(args.frame)
+    pipeline, note = _pipeline(args, spec) if args.flow == "model" else (None, None)
+    print(
+        f"flowviz extract: {args.flow} flow of pair ({frame_1.index}, {frame_2.index})",
+        file=sys.stderr,
+    )
+    flow = pair_flow(args.flow, frame_1, frame_2, spec, pipeline=pipeline, cells=args.cells)
+    extraction = extract_motions(
+        flow.flow_cells, flow.weights, spec, depth=args.depth, config=config
+    )
+    scores = score_pair(extraction, frame_1, frame_2, spec) if frame_1.gt is not None else None
+    out = {
+        "sequence": args.seq,
+        "source": "kitti" if args.data else "twin",
+        "frame": args.frame,
+        "pair": [frame_1.index, frame_2.index],
+        "modality": "grid",
+        "flow": args.flow,
+        "cells": args.cells,
+        "depth": args.depth,
+        "grid": {"extent_m": spec.extent_m, "cell_m": spec.cell_m, "shape": list(spec.shape)},
+        "config": _plain(config),
+        "checkpoint": None
+        if pipeline is None or pipeline.checkpoint_path is None
+        else str(pipeline.checkpoint_path),
+        "note": note,
+        **extraction_record(extraction, scores, spec),
+    }
+    _write(args.out, extraction, out)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(format_levels(out))
+    return 0
+
+
+def _plain(config) -> dict:
+    from flowcore.config_io import to_dict
+
+    return to_dict(config)
+
+
+def _write(out_dir: Path, extraction, out: dict) -> None:
+    from flowcore.extract import levels_to_rgb
+    from flowcore.extract.render import mask_to_png_gray
+    from flowcore.viz import encode_png
+
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for lvl, rec in zip(extraction, out["levels"], strict=True):
+            path = out_dir / f"level_{lvl.index}.png"
+            path.write_bytes(encode_png(mask_to_png_gray(lvl.mask)))
+            rec["mask"] = str(path)
+        out["levels_png"] = str(out_dir / "levels.png")
+        (out_dir / "levels.png").write_bytes(encode_png(levels_to_rgb(extraction)))
+        (out_dir / "extract.json").write_text(json.dumps(out, indent=1))
+    except OSError as exc:
+        raise FlowvizError(f"{out_dir}: cannot write the outputs ({exc.strerror})") from None
+
+
+def _fmt(v, f="{:.3f}") -> str:
+    return "-" if v is None else f.format(v)
+
+
+def format_levels(out: dict) -> str:
+    """A readable table of the levels (None as '-')."""
+    lines = [
+        f"pair {tuple(out['pair'])}, flow {out['flow']}: {len(out['levels'])} of "
+        f"{out['depth']} level(s)",
+        "level | cells | yaw deg | t m | res cells | gt | IoU | t err m | yaw err deg",
+    ]
+    for r in out["levels"]:
+        m = r["motion"]
+        lines.append(
+            f"{r['level']} | {r['n_cells']} | {m['yaw_deg']:.3f} | "
+            f"({m['t_m'][0]:.3f}, {m['t_m'][1]:.3f}) | {r['mean_residual_cells']:.3f} | "
+            f"{_fmt(r['gt_instance'], '{}')} | {_fmt(r['gt_iou'])} | {_fmt(r['t_err_m'])} | "
+            f"{_fmt(r['yaw_err_deg'])}"
+        )
+    if out["stop_reason"]:
+        lines.append(f"note: {out['stop_reason']}")
+    if out.get("note"):
+        lines.append(f"note: {out['note']}")
+    lines.append(f"masks: {out.get('levels_png')}")
+    return "\n".join(lines)
