@@ -14,6 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from flowcore.errors import UnreadableFileError
 from flowcore.frame import Sequence
 
 SEQ_ID_PATTERN = r"^[A-Za-z0-9_-]{1,32}$"
@@ -43,11 +44,14 @@ def discover_kitti_ids(root: Path) -> list[str]:
     ids: list[str] = []
     for folder, width in ((root / "sequences", 2), (root / "training" / "velodyne", 4)):
         if folder.is_dir():
-            ids += [
-                p.name
-                for p in folder.iterdir()
-                if p.is_dir() and p.name.isdigit() and len(p.name) == width
-            ]
+            try:
+                ids += [
+                    p.name
+                    for p in folder.iterdir()
+                    if p.is_dir() and p.name.isdigit() and len(p.name) == width
+                ]
+            except OSError as exc:
+                raise UnreadableFileError(folder, exc.strerror or type(exc).__name__) from None
     return sorted(set(ids))
 
 

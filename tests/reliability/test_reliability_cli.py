@@ -13,6 +13,7 @@ import json
 import os
 import re
 import shutil
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -381,3 +382,31 @@ def test_chmod_000_checkpoint_exits_2(tmp_path):
     finally:
         ckpt.chmod(0o644)
     assert rc == 2 and "Traceback" not in err
+
+
+def test_unreadable_sequences_folder_is_refused_by_the_app_catalogue(tmp_path):
+    prefix = can_deny_reads(tmp_path)
+    if prefix is None:
+        pytest.skip("running as root and setpriv cannot drop CAP_DAC_OVERRIDE here")
+    root = tmp_path / "kitti"
+    (root / "sequences" / "00").mkdir(parents=True)
+    (root / "sequences").chmod(0o111)  # enter but not list
+    try:
+        code = (
+            "import sys; from pathlib import Path; from app.catalogue import discover_kitti_ids\n"
+            "from flowcore.errors import UnreadableFileError\n"
+            "try:\n    discover_kitti_ids(Path(sys.argv[1]))\n"
+            "except UnreadableFileError as e:\n    print(e); sys.exit(2)\n"
+        )
+        proc = subprocess.run(
+            [*prefix, sys.executable, "-c", code, str(root)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env=cli_env(),
+            cwd=REPO,
+        )
+    finally:
+        (root / "sequences").chmod(0o755)
+    assert proc.returncode == 2, proc.stderr
+    assert "cannot be read (Permission denied)" in proc.stdout and "Traceback" not in proc.stderr
