@@ -7,6 +7,7 @@ KITTI odometry, KITTI tracking and the synthetic twin are three sources of the s
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -82,6 +83,38 @@ class FrameGT:
     points_next_lidar: np.ndarray
 
 
+# eq=False: fields are arrays, whose == is elementwise
+@dataclass(frozen=True, eq=False)
+class CameraGT:
+    """Per-pixel ground truth of a camera image and the next one (the twin provides it).
+
+    Pixel (row r, column c) is the ray through the pixel centre, at continuous image
+    coordinates (u, v) = (c, r), as KITTI's ``P2`` projects.
+
+    Attributes:
+        depth: (H, W) float32 metres along the optical axis (camera z) of the surface seen;
+            ``inf`` for sky (no surface within the renderer's range).
+        flow: (2, H, W) float32 optical flow to the next frame in pixels, channel 0 along
+            columns (du), channel 1 along rows (dv): where the surface point seen at the
+            pixel centre projects in the next image, minus the pixel centre. Sky pixels
+            (points at infinity) move by the ego rotation only. NaN where unknown: the
+            sequence's last frame, or the point is behind the next camera.
+        visible_next: (H, W) uint8, 1 = the point is visible in the next image (its flow is
+            known, it projects inside the image and nothing lies between it and the next
+            camera), 0 = occluded or out of view.
+        moving_mask: (H, W) uint8, 1 = static, 0 = moving (an agent surface point whose
+            world speed exceeds 0.3 m/s, as the grid ground truth decides).
+        instance_id: (H, W) int32, 0 = static world and sky, k > 0 = agent k (= its track
+            id + 1), as :attr:`FrameGT.instance_id`.
+    """
+
+    depth: np.ndarray
+    flow: np.ndarray
+    visible_next: np.ndarray
+    moving_mask: np.ndarray
+    instance_id: np.ndarray
+
+
 @dataclass(frozen=True)
 class Frame:
     """One time step of a sequence.
@@ -92,13 +125,17 @@ class Frame:
         T_world_from_lidar: (4, 4) float64 pose.
         boxes: labelled boxes in the lidar frame (may be empty).
         timestamp_s: seconds since the sequence start.
-        image: (H, W, 3) uint8 RGB left colour camera image, if any.
+        image: (H, W, 3) uint8 RGB left colour camera image, if a reader loaded one (the
+            twin leaves it None and makes it on demand: use :attr:`image_2`).
         P2: (3, 4) float64 KITTI projection matrix of the left colour camera, if any. As in
             KITTI it projects points given in the RECTIFIED CAMERA 0 frame (its 4th column
             holds camera 2's baseline).
-        T_cam2_from_lidar: (4, 4) float64, if an image is present: into camera 2's own frame
-            (baseline applied); project such points with ``P2[:, :3]``, not ``P2``.
+        T_cam2_from_lidar: (4, 4) float64, if an image is present or can be made: into
+            camera 2's own frame (baseline applied); project such points with ``P2[:, :3]``,
+            not ``P2``.
         gt: ground truth (twin only).
+        image_source: how to make the image when it is not loaded (the twin renders or reads
+            it on first use); read it through :attr:`image_2`.
     """
 
     index: int
@@ -110,6 +147,19 @@ class Frame:
     P2: np.ndarray | None = None
     T_cam2_from_lidar: np.ndarray | None = None
     gt: FrameGT | None = None
+    image_source: Callable[[], np.ndarray] | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def image_2(self) -> np.ndarray | None:
+        """(H, W, 3) uint8 RGB of the left colour camera, loaded on first access.
+
+        ``image`` when a reader loaded it already (KITTI), else made by ``image_source``
+        (the twin renders it, or reads it from its cache, only when this is read), else
+        None. ``P2`` and ``T_cam2_from_lidar`` describe it.
+        """
+        if self.image is not None or self.image_source is None:
+            return self.image
+        return self.image_source()
 
 
 class Sequence(ABC):

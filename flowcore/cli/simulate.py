@@ -1,10 +1,13 @@
 """``flowviz simulate --seq 09 --frames N --out DIR [--seed S] [--poses POSES.txt]
-[--replay-tracking ROOT --tracking-seq NNNN] [--json]``: write a synthetic KITTI twin.
+[--replay-tracking ROOT --tracking-seq NNNN] [--camera] [--camera-scale S] [--json]``: write a
+synthetic KITTI twin.
 
 The output is KITTI odometry layout (``DIR/sequences/NN/velodyne``, ``calib.txt``,
 ``times.txt``, ``DIR/poses/NN.txt``) plus tracking-style labels (``label_02.txt``) and
-per-frame ground truth (``gt/NNNNNN.npz``); see ``docs/sim.md``. Progress goes to stderr;
-``--json`` prints one summary object on stdout.
+per-frame ground truth (``gt/NNNNNN.npz``); see ``docs/sim.md``. ``--camera`` adds the left
+colour camera, ``image_2/NNNNNN.png`` with per-pixel ground truth ``gt/camera_NNNNNN.npz``
+(``docs/camera.md``); it is off by default because a frame then takes 2-3 times as long
+(an image and its ground truth cost about 0.2 s at the default scale, a scan 0.07-0.1 s). Progress goes to stderr; ``--json`` prints one summary object on stdout.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ import time
 from pathlib import Path
 
 from flowcore.errors import FlowvizError
+
+DEFAULT_SCALE = 0.5  # flowcore.sim.camera.DEFAULT_CAMERA_SCALE (not imported: --help stays cheap)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -46,6 +51,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="NNNN",
         help="tracking sequence to replay (with --replay-tracking)",
     )
+    p.add_argument(
+        "--camera",
+        action="store_true",
+        help="also render the left colour camera (image_2 + per-pixel ground truth, "
+        "docs/camera.md); off by default: frames take 2-3 times as long",
+    )
+    p.add_argument(
+        "--camera-scale",
+        type=float,
+        default=None,
+        metavar="S",
+        help=f"image scale against KITTI's 1241 x 376, 0 < S <= 1 (default {DEFAULT_SCALE}: "
+        "621 x 188); calib.txt holds the scaled projections; implies --camera",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON summary object on stdout")
 
 
@@ -60,6 +79,11 @@ def run(args: argparse.Namespace) -> int:
         raise FlowvizError(f"{args.poses}: poses file does not exist")
     if args.frames <= 0:
         raise FlowvizError(f"--frames must be positive, got {args.frames}")
+    camera_scale = None
+    if args.camera or args.camera_scale is not None:
+        camera_scale = DEFAULT_SCALE if args.camera_scale is None else args.camera_scale
+        if not 0.0 < camera_scale <= 1.0:  # NaN fails too
+            raise FlowvizError(f"--camera-scale must be in (0, 1], got {args.camera_scale}")
     replay = None if args.replay_tracking is None else (args.replay_tracking, args.tracking_seq)
     t0 = time.perf_counter()
     root = write_sequence(
@@ -70,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
         poses_path=args.poses,
         replay=replay,
         progress=True,
+        camera_scale=camera_scale,
     )
     seconds = time.perf_counter() - t0
     summary = {
@@ -79,7 +104,13 @@ def run(args: argparse.Namespace) -> int:
         "frames": args.frames,
         "seconds": round(seconds, 3),
         "scans_per_s": round(args.frames / seconds, 3) if seconds > 0 else None,
+        "camera_scale": camera_scale,
+        "image_size_wh": None,
     }
+    if camera_scale is not None:
+        from flowcore.sim.camera import image_size
+
+        summary["image_size_wh"] = list(image_size(camera_scale))
     if args.json:
         print(json.dumps(summary))
     else:

@@ -1,7 +1,9 @@
 """The twin's files in KITTI odometry layout, written so that no reader sees half of one.
 
 ``ROOT/sequences/NN/velodyne/NNNNNN.bin``, ``calib.txt``, ``times.txt``, ``label_02.txt``,
-``gt/NNNNNN.npz`` (instance_id, velocity_world, points_next_lidar), and ``ROOT/poses/NN.txt``.
+``gt/NNNNNN.npz`` (instance_id, velocity_world, points_next_lidar), and ``ROOT/poses/NN.txt``;
+with a camera also ``image_2/NNNNNN.png`` and ``gt/camera_NNNNNN.npz`` (:class:`CameraGT`),
+vouched for by their own marker ``complete/camera_NNNNNN.json``.
 Every file goes through a temporary file and a rename. A frame counts as present only when
 its marker ``sequences/NN/complete/NNNNNN.json`` exists, parses, names this generator
 version and matches both files' sizes and CRC-32s; the marker is written last, so a
@@ -21,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from flowcore.fileio import atomic_write_bytes
-from flowcore.frame import FrameGT
+from flowcore.frame import CameraGT, FrameGT
 
 
 def _source_hash() -> str:
@@ -37,6 +39,7 @@ def _source_hash() -> str:
 
 GENERATOR_VERSION = f"twin-1+{_source_hash()}"
 _GT_KEYS = ("instance_id", "velocity_world", "points_next_lidar")
+_CAMERA_GT_KEYS = ("depth", "flow", "visible_next", "moving_mask", "instance_id")
 
 
 def atomic_write(path: Path, data: bytes) -> None:
@@ -73,6 +76,15 @@ class TwinLayout:
     def marker(self, i: int) -> Path:
         return self.seq_dir / "complete" / f"{i:06d}.json"
 
+    def image_2(self, i: int) -> Path:
+        return self.seq_dir / "image_2" / f"{i:06d}.png"
+
+    def camera_gt(self, i: int) -> Path:
+        return self.seq_dir / "gt" / f"camera_{i:06d}.npz"
+
+    def camera_marker(self, i: int) -> Path:
+        return self.seq_dir / "complete" / f"camera_{i:06d}.json"
+
     @property
     def poses(self) -> Path:
         return self.root / "poses" / f"{self.seq}.txt"
@@ -97,7 +109,24 @@ class TwinLayout:
 def clear_frames(layout: TwinLayout) -> None:
     """Remove the scans, ground truth and markers of the layout's sequence (before a rewrite:
     left-over frames past the new end would make the scans outnumber the poses)."""
-    for folder, pattern in (("complete", "*.json"), ("velodyne", "*.bin"), ("gt", "*.npz")):
+    for folder, pattern in (
+        ("complete", "*.json"),
+        ("velodyne", "*.bin"),
+        ("gt", "*.npz"),
+        ("image_2", "*.png"),
+    ):
+        for f in (layout.seq_dir / folder).glob(pattern):
+            f.unlink()
+
+
+def clear_camera_frames(layout: TwinLayout) -> None:
+    """Remove the images, camera ground truth and camera markers (before images of another
+    scale: a folder of mixed sizes is refused by :mod:`flowcore.kitti.images`)."""
+    for folder, pattern in (
+        ("complete", "camera_*.json"),
+        ("gt", "camera_*.npz"),
+        ("image_2", "*.png"),
+    ):
         for f in (layout.seq_dir / folder).glob(pattern):
             f.unlink()
 
@@ -113,6 +142,68 @@ def write_frame(layout: TwinLayout, i: int, points: np.ndarray, gt: FrameGT) -> 
         "files": {"velodyne": _stamp(scan), "gt": _stamp(truth)},
     }
     atomic_write(layout.marker(i), json.dumps(marker, sort_keys=True).encode())
+
+
+def png_bytes(image: np.ndarray) -> bytes:
+    """8-bit RGB PNG of an (H, W, 3) uint8 image (the same pixels give the same bytes)."""
+    import cv2
+
+    ok, buf = cv2.imencode(
+        ".png", np.ascontiguousarray(image[..., ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 3]
+    )
+    if not ok:
+        raise ValueError(f"PNG encoding failed for an image of shape {image.shape}")
+    return buf.tobytes()
+
+
+def write_camera_frame(
+    layout: TwinLayout, i: int, image: np.ndarray, gt: CameraGT, camera_key: dict
+) -> None:
+    """Image, camera ground truth, then the camera marker that vouches for both.
+
+    The marker names the generator version and the camera (``CameraConfig.key()``), so an
+    image of another scale or renderer is stale, not served.
+    """
+    png = png_bytes(image)
+    truth = npz_bytes({k: getattr(gt, k) for k in _CAMERA_GT_KEYS})
+    atomic_write(layout.image_2(i), png)
+    atomic_write(layout.camera_gt(i), truth)
+    marker = {
+        "version": GENERATOR_VERSION,
+        "camera": camera_key,
+        "files": {"image_2": _stamp(png), "gt": _stamp(truth)},
+    }
+    atomic_write(layout.camera_marker(i), json.dumps(marker, sort_keys=True).encode())
+
+
+def read_camera_frame(
+    layout: TwinLayout, i: int, camera_key: dict, size_wh: tuple[int, int]
+) -> tuple[np.ndarray, CameraGT] | None:
+    """The frame's image and camera ground truth, or None when absent, stale or damaged.
+
+    The image is decoded by :func:`flowcore.kitti.images.read_image`, the reader of real
+    KITTI ``image_2`` folders.
+    """
+    from flowcore.errors import FlowvizError
+    from flowcore.kitti.images import read_image
+
+    try:
+        marker = json.loads(layout.camera_marker(i).read_bytes())
+        if marker.get("version") != GENERATOR_VERSION or marker.get("camera") != camera_key:
+            return None
+        png = layout.image_2(i).read_bytes()
+        truth = layout.camera_gt(i).read_bytes()
+        if _stamp(png) != marker["files"]["image_2"] or _stamp(truth) != marker["files"]["gt"]:
+            return None
+        image = read_image(layout.image_2(i), expect_size_wh=size_wh)
+        with np.load(io.BytesIO(truth), allow_pickle=False) as z:
+            gt = CameraGT(**{k: z[k] for k in _CAMERA_GT_KEYS})
+    except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile, FlowvizError):
+        return None
+    w, h = size_wh
+    if gt.depth.shape != (h, w) or gt.flow.shape != (2, h, w):
+        return None
+    return image, gt
 
 
 class FrameWriter:
@@ -131,9 +222,15 @@ class FrameWriter:
         self._pending: list = []
 
     def write(self, i: int, points: np.ndarray, gt: FrameGT) -> None:
+        self._submit(write_frame, self.layout, i, points, gt)
+
+    def write_camera(self, i: int, image: np.ndarray, gt: CameraGT, camera_key: dict) -> None:
+        self._submit(write_camera_frame, self.layout, i, image, gt, camera_key)
+
+    def _submit(self, fn, *args) -> None:
         while len(self._pending) >= 2:
             self._pending.pop(0).result()
-        self._pending.append(self._pool.submit(write_frame, self.layout, i, points, gt))
+        self._pending.append(self._pool.submit(fn, *args))
 
     def __enter__(self) -> FrameWriter:
         return self

@@ -13,11 +13,16 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING
 
-from flowcore.sim.cache import FrameWriter, TwinLayout, write_frame
+from flowcore.sim.cache import FrameWriter, TwinLayout, write_camera_frame, write_frame
 from flowcore.sim.scenario import Scenario
 
-_JOB: tuple[Scenario, TwinLayout, int | None] | None = None  # set in the parent before forking
+if TYPE_CHECKING:
+    from flowcore.sim.camera import CameraConfig
+
+# set in the parent before forking
+_JOB: tuple[Scenario, TwinLayout, int | None, CameraConfig | None] | None = None
 
 
 def default_workers() -> int:
@@ -32,9 +37,17 @@ def _init_worker() -> None:
 
 
 def _render_one(i: int) -> int:
-    scenario, layout, last = _JOB
+    scenario, layout, last, camera = _JOB
     write_frame(layout, i, *scenario.render(i, last_index=last))
+    if camera is not None:
+        write_camera_frame(layout, i, *_render_camera(scenario, i, camera, last), camera.key())
     return i
+
+
+def _render_camera(scenario: Scenario, i: int, camera: CameraConfig, last: int | None):
+    from flowcore.sim.camera import render_camera
+
+    return render_camera(scenario, i, camera, last_index=last)
 
 
 def render_frames(
@@ -45,8 +58,12 @@ def render_frames(
     last_index: int | None = None,
     workers: int | None = None,
     on_done: Callable[[int], None] = lambda i: None,
+    camera: CameraConfig | None = None,
 ) -> None:
-    """Render and write ``indices`` into ``layout``; ``on_done(i)`` after each frame (any order)."""
+    """Render and write ``indices`` into ``layout``; ``on_done(i)`` after each frame (any order).
+
+    With ``camera``, each frame's ``image_2`` and camera ground truth are written too.
+    """
     global _JOB
     indices = list(indices)
     n = default_workers() if workers is None else max(1, int(workers))
@@ -57,11 +74,14 @@ def render_frames(
         with FrameWriter(layout) as writer:
             for i in indices:
                 writer.write(i, *scenario.render(i, last_index=last_index))
+                if camera is not None:
+                    image, gt = _render_camera(scenario, i, camera, last_index)
+                    writer.write_camera(i, image, gt, camera.key())
                 on_done(i)
         return
     # tile meshes are plain arrays: build the first ones here, the workers inherit them
     scenario.world.warm(scenario.T_map_from_lidar[indices[:64], :3, 3])
-    _JOB = (scenario, layout, last_index)
+    _JOB = (scenario, layout, last_index, camera)
     try:
         with mp.get_context("fork").Pool(min(n, len(indices)), initializer=_init_worker) as pool:
             for i in pool.imap_unordered(_render_one, indices, chunksize=2):

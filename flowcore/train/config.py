@@ -57,7 +57,15 @@ class DataConfig:
 
 @dataclass(frozen=True)
 class ScheduleConfig:
-    """Adam with the paper's step schedule; epochs are measured in passes over the pairs."""
+    """Adam with the paper's step schedule; epochs are measured in passes over the pairs.
+
+    ``weight_decay`` defaults to 0, not UnFlow's 4e-4. Adam adds it to the gradient (L2),
+    and with the data-led loss weights (LossConfig) the loss gradients per parameter are
+    of order 1e-5, so a decay of 4e-4 x |w| dominates and pulls the flow heads back to
+    zero: measured on twin 00-07, 128 x 128 crops, id4 at width 0.5, the network still
+    predicted zero flow after 300 steps with it (EPE 6.9 cells on twin 09) and had left
+    zero (EPE 5.2, mean flow 2 of the true 7 cells) after 277 steps without it.
+    """
 
     batch_size: int = 4
     lr: float = 1e-5
@@ -65,7 +73,7 @@ class ScheduleConfig:
     lr_halve_every_epochs: int = 10
     epochs: int = 52
     max_steps: int | None = None
-    weight_decay: float = 4e-4
+    weight_decay: float = 0.0
     betas: tuple[float, float] = (0.9, 0.999)
     grad_clip_norm: float = 10.0
 
