@@ -71,7 +71,9 @@ def load_checkpoint(
     try:
         raw = path.read_bytes()
     except OSError as exc:
-        raise CheckpointError(f"{path}: cannot be read ({exc.strerror or type(exc).__name__})") from None
+        raise CheckpointError(
+            f"{path}: cannot be read ({exc.strerror or type(exc).__name__})"
+        ) from None
     try:
         payload = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
     except Exception as exc:  # truncated zip, pickle of something else, random bytes

@@ -53,6 +53,22 @@ class DataConfig:
     tracking_replay: tuple[str, ...] = ()
     frames_per_sequence: int = 200
     seed: int = 0
+    # Train on random crop_cells x crop_cells windows of the full grid (same window in
+    # both frames) instead of the whole grid; None = the whole grid. Random rather than
+    # centred windows, because a network trained only on the dense centre predicted wild
+    # flow in the sparse far field at inference (measured: static EPE 1.56 m on a 60 m
+    # grid, worse than zero flow's 1.0 m, after training on centred 19.2 m grids).
+    crop_cells: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.crop_cells is not None and (
+            isinstance(self.crop_cells, bool)
+            or not isinstance(self.crop_cells, int)
+            or self.crop_cells < 16
+        ):
+            raise ValueError(
+                f"data.crop_cells must be an int >= 16 or null, got {self.crop_cells!r}"
+            )
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,11 @@ class PairSource:
         cache_frames: int = 64,
     ):
         self.spec, self.augment, self.grid_config = spec, augment, grid_config
+        self.crop_cells = data.crop_cells
+        if self.crop_cells is not None and self.crop_cells > min(spec.shape):
+            raise ValueError(
+                f"data.crop_cells {self.crop_cells} exceeds the grid ({spec.shape[0]} x {spec.shape[1]})"
+            )
         if sequences is None:
             from flowcore.sources import open_sequence
 
@@ -71,9 +76,13 @@ class PairSource:
         return pts
 
     def sample(
-        self, pair: int, aug: PairAugmentation
+        self, pair: int, aug: PairAugmentation, *, crop_origin: tuple[int, int] | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Normalised layers (C,H,W) of both frames and their occupancy (1,H,W)."""
+        """Normalised layers (C,H,W) of both frames and their occupancy (1,H,W).
+
+        With ``crop_origin`` (row, col) the window [row, row + crop_cells) x [col, col +
+        crop_cells) of both frames' grids, so H = W = crop_cells.
+        """
         k, i = self.pairs[pair]
         out = []
         for idx in (i, i + 1):
@@ -81,6 +90,9 @@ class PairSource:
                 rotate_points(self.points(k, idx), aug.yaw_rad), self.spec, config=self.grid_config
             )
             x = shift_grid(normalise_layers(grid), aug.shift_rows, aug.shift_cols)
+            if crop_origin is not None:
+                r0, c0 = crop_origin
+                x = np.ascontiguousarray(x[:, r0 : r0 + self.crop_cells, c0 : c0 + self.crop_cells])
             out.append((x, (x[:1] > 0).astype(np.float32)))
         (x1, o1), (x2, o2) = out
         return x1, x2, o1, o2
@@ -94,7 +106,14 @@ class PairSource:
             position = (step * world_size + rank) * batch_size + k
             rng = np.random.default_rng([seed, position, 1])
             aug = sample_augmentation(rng, self.augment, cell_m=self.spec.cell_m)
-            items.append(self.sample(self.pair_index(position, seed), aug))
+            origin = None
+            if self.crop_cells is not None:
+                h, w = self.spec.shape
+                origin = (
+                    int(rng.integers(0, h - self.crop_cells + 1)),
+                    int(rng.integers(0, w - self.crop_cells + 1)),
+                )
+            items.append(self.sample(self.pair_index(position, seed), aug, crop_origin=origin))
         return tuple(torch.from_numpy(np.stack(parts)) for parts in zip(*items, strict=False))
 
 

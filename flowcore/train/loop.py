@@ -20,6 +20,7 @@ from torch.nn.parallel import DistributedDataParallel
 
 from flowcore.errors import FlowvizError
 from flowcore.fileio import atomic_write_text
+from flowcore.grid.spec import GridSpec
 from flowcore.losses import compute_losses
 from flowcore.model import build_model
 from flowcore.train.blur import blur_layers
@@ -97,6 +98,13 @@ def _train(
     torch.manual_seed(config.run.seed)  # identical initial weights on every rank
     source = source or PairSource(config.data, config.grid, augment=config.augment)
     total = total_steps_for(config, len(source), info.world_size, steps)
+    # The loss sees the training window. Its rigid fit is a full SE(2), so a window off
+    # the sensor's centre changes only where t is expressed, never the motion flow.
+    loss_spec = config.grid
+    if config.data.crop_cells is not None:
+        loss_spec = GridSpec(
+            extent_m=config.data.crop_cells * config.grid.cell_m, cell_m=config.grid.cell_m
+        )
 
     model = build_model(config.model).to(dev)
     opt = torch.optim.Adam(
@@ -160,7 +168,7 @@ def _train(
             occupancy_1=occ1,
             occupancy_2=occ2,
             config=config.loss,
-            spec=config.grid,
+            spec=loss_spec,
         )
         opt.zero_grad(set_to_none=True)
         if not _all_finite(result.total, info):

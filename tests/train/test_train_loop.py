@@ -149,3 +149,42 @@ def test_shipped_configs_load_and_differ_as_table_one():
         and cfgs[1].schedule.epochs == 52
         and cfgs[1].schedule.batch_size == 4
     )
+
+
+def test_random_crops_are_windows_of_the_full_grid_shared_by_both_frames(tmp_path, config):
+    from dataclasses import replace
+
+    import numpy as np
+
+    full = _source(config)
+    cropped = PairSource(
+        replace(config.data, crop_cells=48),
+        config.grid,
+        augment=config.augment,
+        sequences=[ToySequence(6)],
+    )
+    g1, g2, o1, o2 = cropped.batch(0, batch_size=2, seed=0)
+    assert tuple(g1.shape[-2:]) == tuple(g2.shape[-2:]) == (48, 48) and o1.shape[-2:] == (48, 48)
+    # each sample is the same window of both frames' full grids (found by search)
+    f1, f2, _, _ = full.batch(0, batch_size=2, seed=0)
+    for b in range(2):
+        hits = [
+            (r, c)
+            for r in range(f1.shape[-2] - 47)
+            for c in range(f1.shape[-1] - 47)
+            if torch.equal(f1[b, :, r : r + 48, c : c + 48], g1[b])
+            and torch.equal(f2[b, :, r : r + 48, c : c + 48], g2[b])
+        ]
+        assert hits, b
+    # and training runs on the crops
+    summary = train(
+        replace(config, data=replace(config.data, crop_cells=48)),
+        tmp_path,
+        steps=1,
+        progress=False,
+        source=cropped,
+    )
+    assert summary.steps_done == 1 and np.isfinite(summary.last_terms["total"] if "total" in summary.last_terms else summary.last_terms["data"])
+    assert summary.final_params_sha256 != summary.initial_params_sha256
+    with pytest.raises(ValueError, match="crop_cells"):
+        PairSource(replace(config.data, crop_cells=4096), config.grid, sequences=[ToySequence(6)])
