@@ -184,7 +184,32 @@ def test_random_crops_are_windows_of_the_full_grid_shared_by_both_frames(tmp_pat
         progress=False,
         source=cropped,
     )
-    assert summary.steps_done == 1 and np.isfinite(summary.last_terms["total"] if "total" in summary.last_terms else summary.last_terms["data"])
+    assert summary.steps_done == 1 and np.isfinite(
+        summary.last_terms["total"] if "total" in summary.last_terms else summary.last_terms["data"]
+    )
     assert summary.final_params_sha256 != summary.initial_params_sha256
     with pytest.raises(ValueError, match="crop_cells"):
         PairSource(replace(config.data, crop_cells=4096), config.grid, sequences=[ToySequence(6)])
+
+
+def test_ship_checkpoint_writes_half_weights_with_a_record(tmp_path, config):
+    import hashlib
+
+    from flowcore.pipeline import FlowPipeline
+    from flowcore.train.default import ship_checkpoint
+
+    run = tmp_path / "run"
+    train(config, run, steps=2, progress=False, source=_source(config))
+    dest = tmp_path / "pkg"
+    out = ship_checkpoint(run, dest_dir=dest)
+    record = json.loads((dest / "default.json").read_text())
+    assert record["sha256"] == hashlib.sha256(out.read_bytes()).hexdigest()
+    assert record["step"] == 2 and record["train_config"]["name"] == config.name
+    raw = torch.load(out, map_location="cpu", weights_only=True)
+    assert all(
+        v.dtype == torch.float16 for v in raw["model_state"].values() if v.is_floating_point()
+    )
+    assert "optimizer" not in raw and "optimizer" not in load_checkpoint(out).extra
+    pipe = FlowPipeline.from_checkpoint(out)  # loads on CPU, float32 weights
+    assert pipe.loss_config == config.loss
+    assert next(pipe.model.parameters()).dtype == torch.float32
