@@ -117,18 +117,20 @@ def evaluate(
             }
         )
     accs = {name: MethodAccumulator(name) for name in methods}
-    bar = _bar(progress, len(frames) - 1, "eval")
     frame_prev, grid_prev = seq.frame(frames.start), None
-    for i in range(frames.start, frames.stop - 1):
-        frame_next = seq.frame(i + 1)
-        grid_next = None
-        for name, fn in methods.items():  # every method sees the same two grids
-            r = pipeline.run(frame_prev, frame_next, grid_1=grid_prev, grid_2=grid_next, flow_fn=fn)
-            accs[name].add(r, r.timings_ms["inference"])
-            grid_prev, grid_next = r.grid_1, r.grid_2
-        frame_prev, grid_prev = frame_next, grid_next
-        bar.update(1)
-    bar.close()
+    # The bar is closed on errors too, so it is not redrawn after the error message.
+    with _bar(progress, len(frames) - 1, "eval") as bar:
+        for i in range(frames.start, frames.stop - 1):
+            frame_next = seq.frame(i + 1)
+            grid_next = None
+            for name, fn in methods.items():  # every method sees the same two grids
+                r = pipeline.run(
+                    frame_prev, frame_next, grid_1=grid_prev, grid_2=grid_next, flow_fn=fn
+                )
+                accs[name].add(r, r.timings_ms["inference"])
+                grid_prev, grid_next = r.grid_1, r.grid_2
+            frame_prev, grid_prev = frame_next, grid_next
+            bar.update(1)
     rows = [_row(acc, _odometry(seq, frames, acc.motions), with_flow=True) for acc in accs.values()]
     if baselines and kiss_icp:
         rows.append(_kiss_icp_row(seq, frames, progress=progress))
@@ -147,9 +149,9 @@ def _kiss_icp_row(seq: Sequence, frames: range, *, progress: bool) -> dict:
         return row
     odom = KissICP(load_config(None))
     poses = []
-    bar = _bar(progress, len(frames), "kiss-icp")
     no_timestamps = np.zeros(0)  # per-point times of zeros would make its deskewing divide by 0
-    with _stdout_to_stderr():  # its C++ core prints warnings on fd 1, which holds our JSON
+    # its C++ core prints warnings on fd 1, which holds our JSON
+    with _bar(progress, len(frames), "kiss-icp") as bar, _stdout_to_stderr():
         for i in frames:
             pts = seq.frame(i).points_lidar[:, :3].astype(np.float64)
             t0 = time.perf_counter()
@@ -157,7 +159,6 @@ def _kiss_icp_row(seq: Sequence, frames: range, *, progress: bool) -> dict:
             acc.ms.append(1000.0 * (time.perf_counter() - t0))
             poses.append(odom.last_pose.copy())
             bar.update(1)
-    bar.close()
     if not np.isfinite(np.stack(poses)).all():
         row = _row(acc, {}, with_flow=False)
         row["note"] = "kiss-icp produced non-finite poses"
