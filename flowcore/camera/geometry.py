@@ -43,7 +43,9 @@ Tensor = torch.Tensor
 
 def _check_mat(m: Tensor, name: str, shape: tuple[int, ...]) -> None:
     if m.shape[-len(shape) :] != shape:
-        raise ValueError(f"{name} must be (..., {', '.join(map(str, shape))}), got {tuple(m.shape)}")
+        raise ValueError(
+            f"{name} must be (..., {', '.join(map(str, shape))}), got {tuple(m.shape)}"
+        )
 
 
 def skew(t: Tensor) -> Tensor:

@@ -10,8 +10,17 @@ their colours) and ``DIR/extract.json`` (what ``--json`` prints).
 ``--checkpoint``; without either, untrained weights with a warning, as ``flowviz eval``
 does); ``--flow gt`` the twin's rasterised ground truth; ``--flow dis`` the DIS optical
 flow baseline. On the twin every level is scored against the ground truth (``gt_iou``
-and motion errors); elsewhere those are null. ``--modality camera`` is not built yet
-and exits with status 2.
+and motion errors); elsewhere those are null.
+
+``--modality camera`` (flowcore.camera.extract, docs/camera_pipeline.md) runs the same
+recursion on the optical flow of the camera images (``image_2``) with five-point fits:
+``--flow gt`` the twin's camera ground-truth flow, ``--flow dis`` OpenCV DIS on the two
+images; ``--flow model`` exits with status 2 (no camera checkpoint yet: no camera
+frontend is trained). Masks are on frame I-1's image (``level_<k>.png``, ``levels.png``,
+``overlay.png``: the image tinted with the level colours); ``--threshold`` is in pixels
+(default 0.1 for gt, 1.0 for dis) and ``--min-cells`` counts pixels (default 50). Level 0's
+motion is also given scaled by the reference translation norm of the sequence's poses
+(ground truth on the twin), in the camera and the lidar frame.
 """
 
 from __future__ import annotations
@@ -51,9 +60,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--threshold",
         type=float,
         default=None,
-        help="inlier residual threshold in cells (default: ExtractConfig's, 0.5)",
+        help="inlier residual threshold in cells (default: ExtractConfig's, 0.5); for "
+        "--modality camera the epipolar error in pixels (default 0.1 gt, 1.0 dis)",
     )
-    p.add_argument("--min-cells", type=int, default=None, help="smallest level (default 8)")
+    p.add_argument(
+        "--min-cells",
+        type=int,
+        default=None,
+        help="smallest level (default 8 cells; camera: 50 pixels)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
@@ -85,13 +100,10 @@ def _pipeline(args, spec):
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.modality == "camera":
-        raise FlowvizError(
-            "--modality camera: the camera extraction pipeline (paper Sec. IV) is not built "
-            "yet; use --modality grid"
-        )
     if args.depth < 1:
         raise FlowvizError(f"--depth {args.depth}: must be >= 1 (1 = the ego motion only)")
+    if args.modality == "camera":
+        return _run_camera(args)
     from flowcore.extract import extract_motions
     from flowcore.extract.evaluate import score_pair
     from flowcore.extract.flows import pair_flow
@@ -195,5 +207,118 @@ def format_levels(out: dict) -> str:
         lines.append(f"note: {out['stop_reason']}")
     if out.get("note"):
         lines.append(f"note: {out['note']}")
+    lines.append(f"masks: {out.get('levels_png')}")
+    return "\n".join(lines)
+
+
+# --- camera branch (flowcore.camera; docs/camera_pipeline.md) --------------------------
+
+CAMERA_DEFAULT_THRESHOLD_PX = {"gt": 0.1, "dis": 1.0}
+
+
+def _camera_config(args):
+    from flowcore.camera import CameraExtractConfig
+
+    kw = {"inlier_threshold_px": CAMERA_DEFAULT_THRESHOLD_PX[args.flow]}
+    if args.threshold is not None:
+        kw["inlier_threshold_px"] = args.threshold
+    if args.min_cells is not None:
+        kw["min_pixels"] = args.min_cells
+    try:
+        return CameraExtractConfig(**kw)
+    except ValueError as exc:
+        raise FlowvizError(f"--threshold/--min-cells: {exc}") from None
+
+
+def _run_camera(args: argparse.Namespace) -> int:
+    if args.flow == "model":
+        raise FlowvizError(
+            "--modality camera --flow model: no camera checkpoint yet (training of the camera "
+            "frontend is not built yet); use --flow gt or --flow dis"
+        )
+    from flowcore.camera.pair import camera_pair
+
+    config = _camera_config(args)
+    seq = _open(args)
+    print(
+        f"flowviz extract: camera {args.flow} flow of pair ({args.frame - 1}, {args.frame})",
+        file=sys.stderr,
+    )
+    pair = camera_pair(seq, args.frame, args.flow, depth=args.depth, config=config)
+    out = {
+        "sequence": args.seq,
+        "source": "kitti" if args.data else "twin",
+        "frame": args.frame,
+        "pair": [args.frame - 1, args.frame],
+        "modality": "camera",
+        "flow": args.flow,
+        "depth": args.depth,
+        "image": pair.image_record(),
+        "config": _plain(config),
+        "checkpoint": None,
+        "note": None,
+        **pair.record(),
+    }
+    _write_camera(args.out, pair, out)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(format_camera_levels(out))
+    return 0
+
+
+def _open(args):
+    from flowcore.sources import open_sequence
+
+    seq = open_sequence(args.seq, args.data)
+    if not 1 <= args.frame < len(seq):
+        raise FlowvizError(
+            f"--frame {args.frame}: need 1 <= I < {len(seq)} (frame I is the pair (I-1, I); "
+            "frame 0 has no previous frame)"
+        )
+    if args.out.exists() and not args.out.is_dir():
+        raise FlowvizError(f"{args.out}: --out must be a directory")
+    return seq
+
+
+def _write_camera(out_dir: Path, pair, out: dict) -> None:
+    from flowcore.extract import levels_to_rgb
+    from flowcore.extract.render import mask_to_png_gray
+    from flowcore.viz import encode_png
+
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for lvl, rec in zip(pair.extraction, out["levels"], strict=True):
+            path = out_dir / f"level_{lvl.index}.png"
+            path.write_bytes(encode_png(mask_to_png_gray(lvl.mask)))
+            rec["mask"] = str(path)
+        out["levels_png"] = str(out_dir / "levels.png")
+        (out_dir / "levels.png").write_bytes(encode_png(levels_to_rgb(pair.extraction)))
+        if pair.image_1 is not None:
+            out["overlay_png"] = str(out_dir / "overlay.png")
+            (out_dir / "overlay.png").write_bytes(encode_png(pair.overlay()))
+        (out_dir / "extract.json").write_text(json.dumps(out, indent=1))
+    except OSError as exc:
+        raise FlowvizError(f"{out_dir}: cannot write the outputs ({exc.strerror})") from None
+
+
+def format_camera_levels(out: dict) -> str:
+    """A readable table of the camera levels (None as '-')."""
+    lines = [
+        f"pair {tuple(out['pair'])}, camera, flow {out['flow']}: {len(out['levels'])} of "
+        f"{out['depth']} level(s)",
+        "level | pixels | rot deg | t_unit | res px | gt | IoU | rot err deg | t dir err deg",
+    ]
+    for r in out["levels"]:
+        m = r["motion"]
+        t = m["t_unit"]
+        lines.append(
+            f"{r['level']} | {r['n_cells']} | {_fmt(m['rotation_deg'])} | "
+            f"({t[0]:.3f}, {t[1]:.3f}, {t[2]:.3f}) | {_fmt(r['mean_residual_px'])} | "
+            f"{_fmt(r['gt_instance'], '{}')} | {_fmt(r['gt_iou'])} | {_fmt(r['rot_err_deg'])} | "
+            f"{_fmt(r['t_dir_err_deg'])}"
+        )
+    if out["stop_reason"]:
+        lines.append(f"note: {out['stop_reason']}")
     lines.append(f"masks: {out.get('levels_png')}")
     return "\n".join(lines)

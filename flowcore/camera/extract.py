@@ -1,0 +1,322 @@
+"""Recursive moving-object extraction on a camera flow, on the geometric level (paper Sec. IV).
+
+The paper: "The inverse of the reference mask is stacked to the encoder input and the
+motion is estimated a second time. In that manner object motion can be extracted and the
+part that does not belong to the moving object will be extracted by the inlier
+probabilities. This scheme may be applied in a recursive manner for any number of
+objects, using the outliers of the previous step as input for the next step." No backend
+is trained here (docs/camera_pipeline.md), so the network's motion estimate is replaced
+by its geometric counterpart, the same recursion with calibrated two-view fits:
+
+- level 0: :func:`flowcore.camera.odometry.five_point_motion` on every weighted pixel
+  (RANSAC + refinement) is the ego motion, T_cam_2_from_1 up to scale; its inliers
+  (epipolar error below ``inlier_threshold_px``) are the static world, the "reference
+  mask" of that level;
+- level k >= 1: the outliers of all earlier levels (the inverse masks) are split into
+  8-connected components (after closing gaps of ``merge_gap_px``); the largest component
+  whose five-point fit keeps at least ``min_pixels`` inliers gives the level: its motion
+  is the object's rigid motion relative to the camera (another essential matrix: the
+  camera is calibrated, so an object's pixels obey x2^T K^-T [t_k]_x R_k K^-1 x1 = 0 for
+  its own (R_k, t_k)), its mask those inliers; they leave the outlier pool, the rest of
+  the component stays in it, a component that yields no level is dropped;
+- stop after ``depth`` levels, or early (reason recorded) when fewer than ``min_pixels``
+  outliers remain or no component yields a level.
+
+Limits of the geometry (measured, docs/camera_pipeline.md): an object moving parallel to
+the ego's translation (a car ahead in the same lane, oncoming traffic on a straight road)
+moves along its epipolar lines; the epipolar error cannot see it and it stays in level 0.
+A small object's essential matrix is poorly conditioned (narrow field of view); its mask
+is still the set of pixels one rigid motion explains.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from flowcore.camera.fundamental import dense_epipolar_error
+from flowcore.camera.odometry import EssentialFit, five_point_motion, rotation_error_deg
+from flowcore.errors import DegenerateInputError
+
+_EIGHT = np.ones((3, 3), bool)
+
+
+@dataclass(frozen=True)
+class CameraExtractConfig:
+    """Settings of the camera extraction (module docstring).
+
+    Attributes:
+        inlier_threshold_px: a pixel is an inlier of a motion when its epipolar error is
+            below this (pixels of the given images). Default 0.5 px (images at the
+            twin's scale 0.5), a middle ground; ``flowviz extract`` uses 0.1 px for the
+            ground-truth flow (its static pixels lie within 1e-6 px of their lines, and
+            movers near-parallel to the ego are only 0.1-1 px off theirs) and 1.0 px for
+            DIS (static median 0.14 px, 90th percentile 0.7 px; docs/camera_pipeline.md).
+        ransac_threshold_px: RANSAC's inlier distance inside each five-point fit (0.1 px,
+            :func:`flowcore.camera.odometry.five_point_motion`: hypotheses are scored on
+            the most precisely tracked pixels; the level's mask uses the threshold above).
+        min_pixels: smallest level (and smallest outlier set worth a fit).
+        merge_gap_px: outlier pixels separated by at most this many pixels belong to one
+            component (binary dilation by half of it, rounded up, then 8-connected labels).
+        max_points: correspondences per five-point fit (random subsample with ``seed``).
+        refine: least-squares refinement of each five-point fit.
+        seed: seed of the subsamples and of RANSAC.
+    """
+
+    inlier_threshold_px: float = 0.5
+    ransac_threshold_px: float = 0.1
+    min_pixels: int = 50
+    merge_gap_px: int = 2
+    max_points: int = 4000
+    refine: bool = True
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("inlier_threshold_px", "ransac_threshold_px"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.min_pixels < 8:
+            raise ValueError(f"min_pixels must be >= 8, got {self.min_pixels}")
+        if self.merge_gap_px < 0 or self.max_points < 8:
+            raise ValueError(
+                f"need merge_gap_px >= 0 and max_points >= 8, got {self.merge_gap_px}, "
+                f"{self.max_points}"
+            )
+
+
+@dataclass(frozen=True, eq=False)
+class CameraExtractionLevel:
+    """One rigid motion and the pixels it explains.
+
+    Attributes:
+        index: 0 = ego motion (static world), k >= 1 = the k-th moving object.
+        R: (3, 3), t_unit: (3,) T_cam_2_from_1 of the level's points, p2 = R p1 + t in
+            camera 2 coordinates (unit t: monocular flow has no scale). For k >= 1 the
+            object's motion as the moving camera sees it.
+        F: (3, 3) its fundamental matrix.
+        mask: (H, W) bool, the level's pixels (its inliers among its candidates).
+        n_cells: pixels of ``mask`` (named as the grid levels' count).
+        n_inliers: the same (every pixel of a camera level is an inlier).
+        mean_residual_px: mean epipolar error over ``mask``.
+        n_candidate_cells: pixels the level was fitted on (all weighted pixels for level
+            0, the outlier component for the others).
+        parallax_px: the fit's median translational flow (small: t not observable).
+    """
+
+    index: int
+    R: np.ndarray
+    t_unit: np.ndarray
+    F: np.ndarray
+    mask: np.ndarray
+    n_cells: int
+    n_inliers: int
+    mean_residual_px: float
+    n_candidate_cells: int
+    parallax_px: float
+
+    @property
+    def rotation_deg(self) -> float:
+        """Rotation angle of R (deg)."""
+        return rotation_error_deg(self.R, np.eye(3))
+
+    def relative_rotation(self, ego: CameraExtractionLevel) -> np.ndarray:
+        """(3, 3) R_ego^T R: the level's rotation with the ego rotation removed (the
+        object's own rotation over the pair, in camera 1's frame). Translations have
+        unknown, different scales, so no relative translation exists."""
+        return ego.R.T @ self.R
+
+
+@dataclass(frozen=True, eq=False)
+class CameraExtraction(Sequence):
+    """The levels (a sequence, as :class:`flowcore.extract.Extraction`; the same
+    attribute names, so :func:`flowcore.extract.levels_to_rgb` draws it).
+
+    Attributes:
+        levels: level 0 (ego motion) first.
+        depth: levels asked for.
+        stop_reason: None when all ``depth`` levels were found, else why fewer were.
+        n_weighted_cells: pixels with a positive weight (those to explain).
+        n_unexplained_cells: weighted pixels in no level.
+        shape: (H, W) of the image.
+        weighted: (H, W) bool, the weighted pixels.
+        config: the settings used.
+    """
+
+    levels: tuple[CameraExtractionLevel, ...]
+    depth: int
+    stop_reason: str | None
+    n_weighted_cells: int
+    n_unexplained_cells: int
+    shape: tuple[int, int]
+    weighted: np.ndarray
+    config: CameraExtractConfig = field(default_factory=CameraExtractConfig)
+
+    def __len__(self) -> int:
+        return len(self.levels)
+
+    def __getitem__(self, i):  # type: ignore[override]
+        return self.levels[i]
+
+    def __iter__(self) -> Iterator[CameraExtractionLevel]:
+        return iter(self.levels)
+
+    @property
+    def stopped_early(self) -> bool:
+        return self.stop_reason is not None
+
+    def level_map(self) -> np.ndarray:
+        """(H, W) int16: the level index of each pixel, -1 in none."""
+        out = np.full(self.shape, -1, np.int16)
+        for lvl in self.levels:
+            out[lvl.mask] = lvl.index
+        return out
+
+
+def _fit(
+    flow, K, member: np.ndarray, config: CameraExtractConfig, *, strict: bool = False
+) -> EssentialFit | None:
+    """The five-point fit of ``member`` pixels; None when degenerate (raised if ``strict``)."""
+    try:
+        return five_point_motion(
+            flow,
+            K,
+            member,
+            threshold_px=config.inlier_threshold_px,
+            ransac_threshold_px=config.ransac_threshold_px,
+            max_points=config.max_points,
+            refine=config.refine,
+            seed=config.seed,
+        )
+    except DegenerateInputError:
+        if strict:
+            raise
+        return None
+
+
+def _level(index: int, fit: EssentialFit, members: np.ndarray, flow, n_candidate: int):
+    err = dense_epipolar_error(flow, fit.F)
+    return CameraExtractionLevel(
+        index=index,
+        R=fit.R,
+        t_unit=fit.t_unit,
+        F=fit.F,
+        mask=members,
+        n_cells=int(members.sum()),
+        n_inliers=int(members.sum()),
+        mean_residual_px=float(err[members].mean()),
+        n_candidate_cells=int(n_candidate),
+        parallax_px=fit.parallax_px,
+    )
+
+
+def _components(pool: np.ndarray, gap: int) -> tuple[np.ndarray, int]:
+    radius = (gap + 1) // 2
+    grown = ndimage.binary_dilation(pool, _EIGHT, iterations=radius) if radius else pool
+    labels, n = ndimage.label(grown, structure=_EIGHT)
+    return np.where(pool, labels, 0), n
+
+
+def extract_camera_motions(
+    flow: np.ndarray,
+    K: np.ndarray,
+    weights: np.ndarray | None = None,
+    *,
+    depth: int,
+    config: CameraExtractConfig = CameraExtractConfig(),
+) -> CameraExtraction:
+    """Up to ``depth`` rigid motions of a camera flow, level 0 the ego motion.
+
+    Args:
+        flow: (2, H, W) flow_2_from_1 in pixels; non-finite pixels get no weight.
+        K: (3, 3) intrinsics of the images (pixels).
+        weights: (H, W) >= 0, the pixels to explain (default: all finite ones).
+        depth: levels wanted, >= 1 (1 = the ego motion only).
+        config: thresholds (:class:`CameraExtractConfig`).
+
+    Raises:
+        ValueError: shapes or depth wrong.
+        DegenerateInputError: no weighted pixel, or no motion fits them.
+    """
+    flow = np.asarray(flow, dtype=np.float64)
+    if flow.ndim != 3 or flow.shape[0] != 2:
+        raise ValueError(f"flow must be (2, H, W), got {flow.shape}")
+    shape = flow.shape[1:]
+    if not isinstance(depth, (int, np.integer)) or depth < 1:
+        raise ValueError(f"depth must be an int >= 1, got {depth!r}")
+    weighted = np.isfinite(flow).all(0)
+    if weights is not None:
+        w = np.asarray(weights)
+        if w.shape != shape:
+            raise ValueError(f"weights must be (H, W) = {shape}, got {w.shape}")
+        weighted &= w > 0
+    n_weighted = int(weighted.sum())
+    if n_weighted < config.min_pixels:
+        raise DegenerateInputError(
+            f"camera extraction: {n_weighted} weighted pixel(s) with a flow, need >= "
+            f"{config.min_pixels}"
+        )
+    try:
+        ego = _fit(flow, K, weighted, config, strict=True)
+    except DegenerateInputError as exc:
+        raise DegenerateInputError(f"camera extraction, level 0: {exc}") from None
+    if ego is None or not ego.inliers.any():
+        raise DegenerateInputError(
+            f"camera extraction: no motion fits the {n_weighted} weighted pixel(s)"
+        )
+    levels = [_level(0, ego, ego.inliers, flow, n_weighted)]
+    pool = weighted & ~ego.inliers
+    stop_reason = None
+    while len(levels) < depth:
+        n_pool = int(pool.sum())
+        if n_pool < config.min_pixels:
+            stop_reason = (
+                f"stopped after {len(levels)} of {depth} levels: {n_pool} outlier pixel(s) "
+                f"remain, fewer than min_pixels={config.min_pixels}"
+            )
+            break
+        found = _next_level(len(levels), pool, flow, K, config)
+        if found is None:
+            stop_reason = (
+                f"stopped after {len(levels)} of {depth} levels: no connected set of the "
+                f"{n_pool} remaining outlier pixels has a rigid motion with >= "
+                f"{config.min_pixels} inliers"
+            )
+            break
+        levels.append(found)
+        pool &= ~found.mask
+    return CameraExtraction(
+        levels=tuple(levels),
+        depth=int(depth),
+        stop_reason=stop_reason,
+        n_weighted_cells=n_weighted,
+        n_unexplained_cells=n_weighted - sum(lv.n_cells for lv in levels),
+        shape=(int(shape[0]), int(shape[1])),
+        weighted=weighted,
+        config=config,
+    )
+
+
+def _next_level(index: int, pool: np.ndarray, flow, K, config: CameraExtractConfig):
+    """The next level from the largest usable component of ``pool``, or None; components
+    that yield no level are removed from ``pool`` (in place)."""
+    labels, n = _components(pool, config.merge_gap_px)
+    if n == 0:
+        return None
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    sizes[0] = 0
+    for lab in np.argsort(-sizes, kind="stable"):
+        if sizes[lab] <= 0:
+            break
+        member = labels == lab
+        if sizes[lab] < config.min_pixels:
+            pool &= ~member
+            continue
+        fit = _fit(flow, K, member, config)
+        if fit is None or fit.inliers.sum() < config.min_pixels:
+            pool &= ~member
+            continue
+        return _level(index, fit, fit.inliers & member, flow, int(sizes[lab]))
+    return None

@@ -1,0 +1,73 @@
+"""Where a camera pair's optical flow comes from: the twin's ground truth or OpenCV DIS.
+
+Every source gives a :class:`CameraPairFlow`: ``flow`` (2, H, W) float32 flow_2_from_1 in
+pixels (du, dv) at frame-1 pixels and ``weights`` (H, W) float32, the pixels to explain.
+
+- ``gt``: ``CameraGT.flow`` of frame 1 (exact for the surface point at each pixel
+  centre); weights = pixels with a finite flow (all but the sequence's last frame and
+  points behind the next camera). Occluded pixels keep their true flow and weight: the
+  epipolar constraint holds for them too.
+- ``dis``: OpenCV's DIS optical flow (Kroeger et al. 2016, preset MEDIUM) on the grey
+  images, both directions; weights = UnFlow's forward-backward consistency mask
+  (:func:`flowcore.losses.occlusion.occlusion_mask`, thresholds in pixels) times the
+  border mask (x1 + f inside the image): DIS fills occlusions and the image border with
+  smooth guesses that no motion explains.
+
+No network source: no camera frontend is trained (docs/camera_pipeline.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from flowcore.frame import CameraGT
+from flowcore.losses.occlusion import occlusion_mask
+from flowcore.losses.warp import border_mask
+
+CAMERA_FLOW_SOURCES: tuple[str, ...] = ("gt", "dis")
+
+
+@dataclass(frozen=True, eq=False)
+class CameraPairFlow:
+    """flow (2, H, W) float32 px; weights (H, W) float32; flow_bw (2, H, W) or None."""
+
+    flow: np.ndarray
+    weights: np.ndarray
+    source: str
+    flow_bw: np.ndarray | None = None
+
+
+def gt_camera_flow(gt: CameraGT) -> CameraPairFlow:
+    """The twin's flow of frame 1 (module docstring)."""
+    flow = np.asarray(gt.flow, dtype=np.float32)
+    return CameraPairFlow(flow, np.isfinite(flow).all(0).astype(np.float32), "gt")
+
+
+def to_grey(image: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 RGB (or (H, W) grey) -> (H, W) uint8 grey."""
+    img = np.asarray(image)
+    if img.ndim == 2:
+        return img.astype(np.uint8)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ValueError(f"image must be (H, W, 3) RGB or (H, W), got {img.shape}")
+    return cv2.cvtColor(img.astype(np.uint8), cv2.COLOR_RGB2GRAY)
+
+
+def dis_flow(image_1: np.ndarray, image_2: np.ndarray) -> np.ndarray:
+    """(2, H, W) float32 DIS flow_2_from_1 in pixels: OpenCV's (H, W, 2) holds (du, dv)
+    with i1(x) ~ i2(x + f), our channel order."""
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    f = dis.calc(to_grey(image_1), to_grey(image_2), None)
+    return np.ascontiguousarray(f.transpose(2, 0, 1)).astype(np.float32)
+
+
+def dis_camera_flow(image_1: np.ndarray, image_2: np.ndarray) -> CameraPairFlow:
+    """DIS in both directions and the consistency weights (module docstring)."""
+    fw, bw = dis_flow(image_1, image_2), dis_flow(image_2, image_1)
+    tf, tb = torch.from_numpy(fw)[None], torch.from_numpy(bw)[None]
+    w = (occlusion_mask(tf, tb) * border_mask(tf))[0, 0].numpy()
+    return CameraPairFlow(fw, w.astype(np.float32), "dis", flow_bw=bw)

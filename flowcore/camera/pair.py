@@ -1,0 +1,136 @@
+"""One camera pair end to end: flow, recursive extraction, scores (what ``flowviz extract
+--modality camera`` and the examples run).
+
+``camera_pair(seq, frame, source, depth=K)`` takes the app's frame convention: frame I is
+the pair (I-1, I), the flow from frame I-1's image to frame I's. The scale of level 0
+comes from the sequence's poses (:func:`flowcore.camera.odometry.reference_translation_norm`
+of T_lidar_2_from_1; ground truth on the twin), "as the paper does".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flowcore.camera.evaluate import CameraLevelScore, score_camera_levels
+from flowcore.camera.extract import CameraExtractConfig, CameraExtraction, extract_camera_motions
+from flowcore.camera.flows import (
+    CAMERA_FLOW_SOURCES,
+    CameraPairFlow,
+    dis_camera_flow,
+    gt_camera_flow,
+)
+from flowcore.camera.odometry import reference_translation_norm
+from flowcore.camera.report import camera_extraction_record
+from flowcore.camera.truth import agent_camera_motions, ego_camera_motion, ego_lidar_motion
+from flowcore.errors import FlowvizError
+from flowcore.frame import CameraGT, Frame, Sequence
+
+
+@dataclass(frozen=True, eq=False)
+class CameraPairResult:
+    """Attributes:
+    frame_1, frame_2: the pair; K: (3, 3) intrinsics of the images.
+    flow: the flow used; extraction: the levels; scores: per level (twin) or None.
+    image_1: (H, W, 3) uint8 of frame 1 (for the overlay) or None.
+    reference_norm_m: |t| of the camera motion under the poses.
+    """
+
+    frame_1: Frame
+    frame_2: Frame
+    K: np.ndarray
+    flow: CameraPairFlow
+    extraction: CameraExtraction
+    scores: list[CameraLevelScore] | None
+    image_1: np.ndarray | None
+    reference_norm_m: float
+
+    def record(self) -> dict:
+        return camera_extraction_record(
+            self.extraction,
+            self.scores,
+            reference_norm_m=self.reference_norm_m,
+            T_cam_from_lidar=self.frame_1.T_cam2_from_lidar,
+        )
+
+    def image_record(self) -> dict:
+        h, w = self.extraction.shape
+        return {
+            "width": int(w),
+            "height": int(h),
+            "K": self.K.tolist(),
+            "weights": "finite ground-truth flow"
+            if self.flow.source == "gt"
+            else "forward-backward consistent DIS flow inside the image",
+            "scale_reference": "poses (ground truth on the twin)",
+        }
+
+    def overlay(self) -> np.ndarray:
+        """(H, W, 3) uint8: image 1 with each moving level tinted in its colour and the
+        unexplained weighted pixels darkened."""
+        from flowcore.extract.render import level_rgb
+
+        img = self.image_1.astype(np.float32)
+        lab = self.extraction.level_map()
+        out = img.copy()
+        for lvl in self.extraction.levels[1:]:
+            out[lab == lvl.index] = 0.4 * img[lab == lvl.index] + 0.6 * np.array(
+                level_rgb(lvl.index)
+            )
+        out[(lab < 0) & self.extraction.weighted] *= 0.4
+        return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def _camera_gt(seq: Sequence, index: int) -> CameraGT | None:
+    get = getattr(seq, "camera_gt", None)
+    return None if get is None else get(index)
+
+
+def camera_pair(
+    seq: Sequence,
+    frame: int,
+    source: str,
+    *,
+    depth: int,
+    config: CameraExtractConfig = CameraExtractConfig(),
+) -> CameraPairResult:
+    """Flow of the pair (frame - 1, frame) from ``source`` ("gt" or "dis"), its recursive
+    extraction, and scores where the sequence has camera ground truth (the twin).
+
+    Raises:
+        FlowvizError: unknown source, no camera calibration or image, no ground truth for
+            ``gt``.
+    """
+    if source not in CAMERA_FLOW_SOURCES:
+        raise FlowvizError(
+            f"camera flow source {source!r}: choose {', '.join(CAMERA_FLOW_SOURCES)}"
+        )
+    f1, f2 = seq.frame(frame - 1), seq.frame(frame)
+    if f1.P2 is None or f1.T_cam2_from_lidar is None:
+        raise FlowvizError(f"frame {f1.index}: no camera calibration (P2, T_cam2_from_lidar)")
+    K = np.asarray(f1.P2, dtype=np.float64)[:3, :3]
+    gt = _camera_gt(seq, f1.index)
+    if source == "gt":
+        if gt is None:
+            raise FlowvizError(
+                f"--flow gt: frame {f1.index} has no camera ground truth (only the twin has it)"
+            )
+        flow = gt_camera_flow(gt)
+        image_1 = f1.image_2
+    else:
+        image_1, image_2 = f1.image_2, f2.image_2
+        if image_1 is None or image_2 is None:
+            raise FlowvizError(f"frames {f1.index}, {f2.index}: no camera image (image_2)")
+        flow = dis_camera_flow(image_1, image_2)
+    extraction = extract_camera_motions(flow.flow, K, flow.weights, depth=depth, config=config)
+    scores = None
+    if gt is not None:
+        scores = score_camera_levels(
+            extraction,
+            gt,
+            ego_motion=ego_camera_motion(f1, f2),
+            agent_motions=agent_camera_motions(f1.boxes, f2.boxes, f1.T_cam2_from_lidar),
+        )
+    norm = reference_translation_norm(ego_lidar_motion(f1, f2), f1.T_cam2_from_lidar)
+    return CameraPairResult(f1, f2, K, flow, extraction, scores, image_1, norm)
