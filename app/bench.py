@@ -11,6 +11,7 @@ first time they are asked for (they are cached with the result after that).
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import statistics
 import sys
@@ -52,7 +53,9 @@ def run(*, repeats: int = 7, seq: str = "09", with_viewer: bool = True) -> dict:
 
             from app.viewer.viewer import Viewer
 
-            server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+            # viser prints its banner on stdout, where --json promises one JSON object
+            with contextlib.redirect_stdout(sys.stderr):
+                server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
             viewer = Viewer(state, server, start_thread=False)
         state.set_current(frame=warm)
         state.pair(seq, warm)  # warm-up: first-call allocations, thread pools
@@ -125,5 +128,6 @@ def run(*, repeats: int = 7, seq: str = "09", with_viewer: bool = True) -> dict:
         if viewer is not None:
             viewer.close()
         if server is not None:
-            server.stop()
+            with contextlib.redirect_stdout(sys.stderr):  # its "Server stopped" line too
+                server.stop()
         state.close()
