@@ -1,0 +1,47 @@
+"""finetune_pair's fault handling: a loss spike is rolled back to the last good weights."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+from toy_sequence import ToySequence
+
+import flowcore.train.finetune as core
+from flowcore.grid.spec import GridSpec
+from flowcore.losses import LossConfig
+from flowcore.model import ModelConfig
+from flowcore.model.flownetc import init_weights
+from flowcore.pipeline import FlowPipeline
+
+
+def test_a_loss_spike_is_rolled_back_and_reported(monkeypatch):
+    pipe = FlowPipeline.untrained(
+        ModelConfig(width_mult=0.25, reduced_field=True), spec=GridSpec(extent_m=19.2), seed=0
+    )
+    init_weights(pipe.model, leaky_slope=0.1, head_gain=0.1)
+    seq = ToySequence(3)
+    original = core.compute_losses
+    calls = {"n": 0}
+
+    def spiking(*args, **kwargs):
+        out = original(*args, **kwargs)
+        calls["n"] += 1
+        if calls["n"] >= 3:  # before, step 1's loss, then the check after step 1 spikes
+            out = dataclasses.replace(out, total=out.total * 1000.0)
+        return out
+
+    monkeypatch.setattr(core, "compute_losses", spiking)
+    weights_before = {k: v.clone() for k, v in pipe.model.state_dict().items()}
+    report = core.finetune_pair(
+        pipe.model,
+        seq.frame(0),
+        seq.frame(1),
+        pipeline=pipe,
+        loss_config=LossConfig(),
+        steps=3,
+        lr=1e-3,
+    )
+    assert report.rolled_back and "loss spike" in report.reason and report.steps_done == 0
+    after = pipe.model.state_dict()
+    assert all(torch.equal(weights_before[k], after[k]) for k in weights_before)
