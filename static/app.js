@@ -204,14 +204,19 @@ async function computeTrajectory() {
 
 // ---------------------------------------------------------------- loss weights
 async function buildWeights() {
+  // log10 sliders: the defaults run from 1 (data) to 0.003 (motion, spatial); far left = 0 (off)
+  const LOG_MIN = -4, LOG_MAX = 1;
+  const toPos = (w) => (w <= 10 ** LOG_MIN ? LOG_MIN : Math.min(Math.log10(w), LOG_MAX));
+  const toWeight = (p) => (+p <= LOG_MIN + 1e-9 ? 0 : 10 ** Math.min(+p, LOG_MAX));
+  const show = (w) => (w === 0 ? "off" : w.toPrecision(2));
   const w = await api("GET", "/api/loss-weights");
   $("weights").innerHTML = Object.entries(w).map(([k, v]) =>
-    `<div class="weight"><label for="w-${k}">${k}</label><input id="w-${k}" type="range" min="0" max="10" step="0.05" value="${v}" data-weight="${k}"><span id="wv-${k}" class="mono">${(+v).toFixed(2)}</span></div>`).join("");
+    `<div class="weight"><label for="w-${k}">${k}</label><input id="w-${k}" type="range" min="${LOG_MIN}" max="${LOG_MAX}" step="0.05" value="${toPos(+v)}" data-weight="${k}" title="log10 of the weight; far left = 0"><span id="wv-${k}" class="mono">${show(+v)}</span></div>`).join("");
   for (const input of document.querySelectorAll("[data-weight]")) {
-    input.addEventListener("input", () => { $(`wv-${input.dataset.weight}`).textContent = (+input.value).toFixed(2); });
+    input.addEventListener("input", () => { $(`wv-${input.dataset.weight}`).textContent = show(toWeight(input.value)); });
     input.addEventListener("change", async () => {
       try {
-        await api("PUT", "/api/loss-weights", { [input.dataset.weight]: +input.value });
+        await api("PUT", "/api/loss-weights", { [input.dataset.weight]: toWeight(input.value) });
         ui.weightsRev += 1;
         await loadFrame();
       } catch (e) { showError(e); }

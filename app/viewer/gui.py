@@ -8,6 +8,7 @@ so a value set by the page is never re-sent as if the user had moved the slider.
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable
 
@@ -28,6 +29,24 @@ from flowcore.viz import FLOW_FULL_SCALE_CELLS, flow_legend
 GUI_IMAGE_PX = 200
 EXTRACT_FLOWS = ("model", "gt", "dis")
 WEIGHT_MAX = 10.0
+# Loss-weight sliders run on log10(weight): the defaults span 1 (data) to 0.003 (motion,
+# spatial; see LossConfig), which a linear slider cannot resolve. The leftmost position
+# means 0 (the term off).
+LOG_WEIGHT_MIN, LOG_WEIGHT_MAX, LOG_WEIGHT_STEP = -4.0, 1.0, 0.05
+
+
+def weight_to_slider(weight: float) -> float:
+    """Slider position (log10 of the weight, LOG_WEIGHT_MIN for 0) of a loss weight."""
+    if weight <= 10.0**LOG_WEIGHT_MIN:
+        return LOG_WEIGHT_MIN
+    return min(math.log10(weight), LOG_WEIGHT_MAX)
+
+
+def slider_to_weight(position: float) -> float:
+    """Loss weight of a slider position: 10**position, 0 at the leftmost position."""
+    if position <= LOG_WEIGHT_MIN + 1e-9:
+        return 0.0
+    return float(10.0 ** min(position, LOG_WEIGHT_MAX))
 
 
 class ViewerGui:
@@ -99,13 +118,14 @@ class ViewerGui:
                     self.images[name] = gui.add_image(blank, label=name, format="jpeg")
         with gui.add_folder("Loss weights"):
             weights = state.loss_weights()
+            gui.add_markdown("log10 of each weight; far left = 0 (term off)")
             self.weight_sliders = {
                 name: gui.add_slider(
-                    name,
-                    min=0.0,
-                    max=WEIGHT_MAX,
-                    step=0.05,
-                    initial_value=min(weights[name], WEIGHT_MAX),
+                    f"{name} (log10)",
+                    min=LOG_WEIGHT_MIN,
+                    max=LOG_WEIGHT_MAX,
+                    step=LOG_WEIGHT_STEP,
+                    initial_value=weight_to_slider(weights[name]),
                 )
                 for name in LOSS_WEIGHT_FIELDS
             }
@@ -214,7 +234,8 @@ class ViewerGui:
     def _weight_callback(self, name: str, slider):
         def cb(_) -> None:
             if not self._echo():
-                self._guarded(lambda: self.state.set_loss_weights({name: float(slider.value)}))
+                weight = slider_to_weight(float(slider.value))
+                self._guarded(lambda: self.state.set_loss_weights({name: weight}))
 
         return cb
 
@@ -263,7 +284,7 @@ class ViewerGui:
     def sync_weights(self) -> None:
         weights = self.state.loss_weights()
         for name, slider in self.weight_sliders.items():
-            self._set(slider, min(weights[name], WEIGHT_MAX))
+            self._set(slider, weight_to_slider(weights[name]))
         s = self.state.finetune_settings
         self._set(self.sigma_slider, s.sigma_cells)
         self._set(self.ft_steps, s.steps)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import socket
 
 import numpy as np
@@ -54,8 +55,14 @@ def test_step_buttons_and_play(viewer, state):
 
 def test_loss_weight_sliders_and_blur(viewer, state):
     assert set(viewer.gui.weight_sliders) == set(state.loss_weights())
-    viewer.gui.weight_sliders["w_motion"].value = 2.5
-    assert state.loss_weights()["w_motion"] == 2.5
+    from app.viewer.gui import LOG_WEIGHT_MIN, slider_to_weight, weight_to_slider
+
+    viewer.gui.weight_sliders["w_motion"].value = math.log10(2.5)  # log10 sliders
+    assert state.loss_weights()["w_motion"] == pytest.approx(2.5)
+    viewer.gui.weight_sliders["w_spatial"].value = LOG_WEIGHT_MIN  # far left = off
+    assert state.loss_weights()["w_spatial"] == 0.0
+    for w in (0.003, 1.0, 10.0):
+        assert slider_to_weight(weight_to_slider(w)) == pytest.approx(w)
     viewer.gui.sigma_slider.value = 1.2
     assert state.finetune_settings.sigma_cells == pytest.approx(1.2)
 
