@@ -10,8 +10,6 @@ Scores are null off the twin.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
 
@@ -20,6 +18,7 @@ from flowcore.camera.extract import CameraExtraction
 from flowcore.camera.geometry import params_from_motion
 from flowcore.camera.odometry import lidar_motion_from_camera, rotation_error_deg, scaled_transform
 from flowcore.extract.render import level_colour_hex
+from flowcore.extract.report import json_float, json_floats
 
 MOTION_FRAME = "camera 2 of frame 1 -> camera 2 of frame 2 (p2 = R p1 + t, |t| = 1)"
 
@@ -27,7 +26,7 @@ MOTION_FRAME = "camera 2 of frame 1 -> camera 2 of frame 2 (p2 = R p1 + t, |t| =
 def _params_deg(R: np.ndarray, t: np.ndarray) -> dict:
     p = params_from_motion(torch.from_numpy(R)[None], torch.from_numpy(t)[None])[0].numpy()
     names = ("roll", "pitch", "yaw", "t_pitch", "t_yaw")
-    return {n: _finite(np.degrees(v)) for n, v in zip(names, p, strict=True)}
+    return {n: json_float(np.degrees(v)) for n, v in zip(names, p, strict=True)}
 
 
 def camera_extraction_record(
@@ -53,22 +52,24 @@ def camera_extraction_record(
         s = None if scores is None else scores[k]
         motion = {
             "frame": MOTION_FRAME,
-            "R": _floats(lvl.R),
-            "t_unit": _floats(lvl.t_unit),
-            "rotation_deg": _finite(lvl.rotation_deg),
+            "R": json_floats(lvl.R),
+            "t_unit": json_floats(lvl.t_unit),
+            "rotation_deg": json_float(lvl.rotation_deg),
             "params_deg": _params_deg(lvl.R, lvl.t_unit),
             "relative_to_ego": None
             if lvl.index == 0
             else {
-                "rotation_deg": _finite(rotation_error_deg(lvl.relative_rotation(ego), np.eye(3)))
+                "rotation_deg": json_float(
+                    rotation_error_deg(lvl.relative_rotation(ego), np.eye(3))
+                )
             },
         }
         if lvl.index == 0 and reference_norm_m is not None:
             T_cam = scaled_transform(lvl.R, lvl.t_unit, reference_norm_m)
-            motion["scale_m"] = _finite(reference_norm_m)
-            motion["T_cam_2_from_1"] = _floats(T_cam)
+            motion["scale_m"] = json_float(reference_norm_m)
+            motion["T_cam_2_from_1"] = json_floats(T_cam)
             if T_cam_from_lidar is not None:
-                motion["T_lidar_2_from_1"] = _floats(
+                motion["T_lidar_2_from_1"] = json_floats(
                     lidar_motion_from_camera(T_cam, T_cam_from_lidar)
                 )
         levels.append(
@@ -79,8 +80,8 @@ def camera_extraction_record(
                 "n_cells": lvl.n_cells,
                 "n_inliers": lvl.n_inliers,
                 "n_candidate_cells": lvl.n_candidate_cells,
-                "mean_residual_px": _finite(lvl.mean_residual_px),
-                "parallax_px": _finite(lvl.parallax_px),
+                "mean_residual_px": json_float(lvl.mean_residual_px),
+                "parallax_px": json_float(lvl.parallax_px),
                 "colour": level_colour_hex(lvl.index),
                 "gt_iou": None if s is None else s.gt_iou,
                 "gt_instance": None if s is None else s.gt_instance,
@@ -97,17 +98,3 @@ def camera_extraction_record(
         "n_weighted_cells": extraction.n_weighted_cells,
         "n_unexplained_cells": extraction.n_unexplained_cells,
     }
-
-
-def _floats(a) -> list:
-    arr = np.asarray(a, dtype=np.float64)
-    if arr.ndim == 1:
-        return [_finite(v) for v in arr]
-    return [_floats(row) for row in arr]
-
-
-def _finite(v) -> float | None:
-    if v is None:
-        return None
-    v = float(v)
-    return v if math.isfinite(v) else None

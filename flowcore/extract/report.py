@@ -36,22 +36,22 @@ def extraction_record(
                 "level": lvl.index,
                 "motion": {
                     "frame": "lidar of frame 1 -> lidar of frame 2 (p2 = R p1 + t)",
-                    "R": _floats(lvl.R),
-                    "t_m": _floats(lvl.t_m),
-                    "yaw_deg": _finite(lvl.yaw_deg),
+                    "R": json_floats(lvl.R),
+                    "t_m": json_floats(lvl.t_m),
+                    "yaw_deg": json_float(lvl.yaw_deg),
                     "relative_to_ego": None
                     if lvl.index == 0
                     else {
-                        "t_m": _floats(rel[:2, 2]),
-                        "yaw_deg": _finite(np.degrees(np.arctan2(rel[1, 0], rel[0, 0]))),
+                        "t_m": json_floats(rel[:2, 2]),
+                        "yaw_deg": json_float(np.degrees(np.arctan2(rel[1, 0], rel[0, 0]))),
                     },
                 },
                 "mask": None if mask_paths is None else mask_paths[k],
                 "n_cells": lvl.n_cells,
                 "n_inliers": lvl.n_inliers,
                 "n_candidate_cells": lvl.n_candidate_cells,
-                "mean_residual_cells": _finite(lvl.mean_residual_cells),
-                "mean_residual_m": _finite(lvl.mean_residual_cells * spec.cell_m),
+                "mean_residual_cells": json_float(lvl.mean_residual_cells),
+                "mean_residual_m": json_float(lvl.mean_residual_cells * spec.cell_m),
                 "colour": level_colour_hex(lvl.index),
                 "gt_iou": None if s is None else s.gt_iou,
                 "gt_instance": None if s is None else s.gt_instance,
@@ -71,15 +71,15 @@ def extraction_record(
     }
 
 
-def _floats(a) -> list:
+def json_floats(a) -> list:
     """1-D -> list of floats, 2-D -> list of lists; NaN / inf -> None."""
     arr = np.asarray(a, dtype=np.float64)
     if arr.ndim == 1:
-        return [_finite(v) for v in arr]
-    return [_floats(row) for row in arr]
+        return [json_float(v) for v in arr]
+    return [json_floats(row) for row in arr]
 
 
-def _finite(v) -> float | None:
+def json_float(v) -> float | None:
     if v is None:
         return None
     v = float(v)
