@@ -25,6 +25,7 @@ from flowcore.grid.gt import rasterise_gt
 from flowcore.grid.spec import GridSpec
 from flowcore.losses import LossConfig, analyse_pair, upsample_flow
 from flowcore.model import ModelConfig, build_model
+from flowcore.model.tiling import tiled_flow
 
 
 @dataclass(frozen=True)
@@ -110,10 +111,18 @@ class FlowPipeline:
     grid_config: GridConfig = field(default_factory=GridConfig)
     device: torch.device = field(default_factory=lambda: torch.device("cpu"))
     checkpoint_path: Path | None = None
+    # Run the network on overlapping tiles of this many cells (the training window of the
+    # checkpoint, see flowcore.model.tiling); None = the whole grid in one pass.
+    tile_cells: int | None = None
+    tile_overlap_cells: int = 16
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, **kwargs) -> FlowPipeline:
-        """Load ``path``, or the shipped default checkpoint when None (no download)."""
+        """Load ``path``, or the shipped default checkpoint when None (no download).
+
+        A checkpoint trained on windows (``crop_cells`` recorded in it) runs on tiles of
+        that size plus 16 cells unless ``tile_cells`` is passed (None = whole grid).
+        """
         from flowcore.train.checkpoint import load_model
         from flowcore.train.default import default_checkpoint_path
 
@@ -124,6 +133,9 @@ class FlowPipeline:
             from flowcore.config_io import from_dict
 
             kwargs["loss_config"] = from_dict(LossConfig, extra["loss_config"])
+        if "tile_cells" not in kwargs:
+            crop = extra.get("crop_cells")
+            kwargs["tile_cells"] = None if crop is None else int(crop) + 16
         return cls(model=model, model_config=ckpt.model_config, checkpoint_path=path, **kwargs)
 
     @classmethod
@@ -150,11 +162,14 @@ class FlowPipeline:
     @torch.inference_mode()
     def infer(self, x1: torch.Tensor, x2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Full-resolution forward and backward flow (B, 2, H, W) in cells."""
-        size = x1.shape[-2:]
-        b = x1.shape[0]
-        flows = self.model(torch.cat([x1, x2]), torch.cat([x2, x1]))  # both directions, one batch
-        full = upsample_flow(flows[0], size)
-        return full[:b], full[b:]
+        def flow_fn(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+            return upsample_flow(self.model(a, b)[0], a.shape[-2:])
+
+        if self.tile_cells is None:
+            b = x1.shape[0]
+            full = flow_fn(torch.cat([x1, x2]), torch.cat([x2, x1]))  # both directions, one batch
+            return full[:b], full[b:]
+        return tiled_flow(flow_fn, x1, x2, tile=self.tile_cells, overlap=self.tile_overlap_cells)
 
     def run(
         self,

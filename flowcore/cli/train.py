@@ -1,4 +1,5 @@
-"""``flowviz train --config CONFIG.yaml --out RUN_DIR [--steps N] [--device cpu|cuda] [--resume]``.
+"""``flowviz train --config CONFIG.yaml --out RUN_DIR [--steps N] [--device cpu|cuda] [--resume]
+[--init CHECKPOINT]``.
 
 Writes RUN_DIR/config.yaml (the config used), RUN_DIR/train_log.jsonl (one JSON per logged
 step: step, loss, each loss term), RUN_DIR/checkpoint.pt (latest, atomic) and
@@ -29,6 +30,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.pt")
     p.add_argument("--seed", type=int, default=None, help="override run.seed")
+    p.add_argument(
+        "--init",
+        type=Path,
+        default=None,
+        metavar="CHECKPOINT",
+        help="start from these weights (fresh optimiser, step 0); overrides run.init_checkpoint",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout at the end")
 
@@ -49,6 +57,11 @@ def run(args: argparse.Namespace) -> int:
     config = load_train_config(cfg_path)
     if args.seed is not None:
         config = dataclasses.replace(config, run=dataclasses.replace(config.run, seed=args.seed))
+    if args.init is not None:
+        if not args.init.is_file():
+            raise FlowvizError(f"{args.init}: --init checkpoint does not exist")
+        run_cfg = dataclasses.replace(config.run, init_checkpoint=str(args.init.resolve()))
+        config = dataclasses.replace(config, run=run_cfg)
     if args.steps is not None and args.steps <= 0:
         raise FlowvizError(f"--steps must be positive, got {args.steps}")
     if args.out.exists() and not args.out.is_dir():

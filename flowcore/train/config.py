@@ -42,6 +42,18 @@ class AugmentConfig:
     enabled: bool = True
     rotation_deg: float = 10.0
     translation_m: float = 3.5
+    # Not in the paper: an extra rotation of the second scan only, uniform in +-this many
+    # degrees, so that pairs show more relative rotation than KITTI's mostly straight
+    # driving (mean |yaw| 0.06 deg per frame on twin 09). Without it a network trained
+    # on the twin learned to shrink rotation: the yaw fitted to its flow was 0.17 x the
+    # true yaw on twin 09 (docs/results.md). 0 = off (and draws no random number).
+    relative_rotation_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("rotation_deg", "translation_m", "relative_rotation_deg"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0:
+                raise ValueError(f"augment.{name} must be a number >= 0, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -108,6 +120,20 @@ class RunConfig:
     log_every: int = 1
     checkpoint_every: int = 50
     num_threads: int = 0  # 0: leave torch's default
+    # Also keep RUN_DIR/step_NNNNNN.pt every this many steps (for choosing a checkpoint
+    # by validation afterwards: training on the twin is not monotonic on twin 09).
+    keep_every: int | None = None
+    # Start from these weights (a fresh optimiser, step 0) instead of a random init; a
+    # resumed run ignores it. Relative paths are relative to the working directory.
+    init_checkpoint: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.keep_every is not None and (
+            isinstance(self.keep_every, bool)
+            or not isinstance(self.keep_every, int)
+            or self.keep_every < 1
+        ):
+            raise ValueError(f"run.keep_every must be an int >= 1 or null, got {self.keep_every!r}")
 
 
 @dataclass(frozen=True)

@@ -85,9 +85,9 @@ class PairSource:
         """
         k, i = self.pairs[pair]
         out = []
-        for idx in (i, i + 1):
+        for idx, yaw in ((i, aug.yaw_rad), (i + 1, aug.yaw_rad + aug.relative_yaw_rad)):
             grid = compute_grid(
-                rotate_points(self.points(k, idx), aug.yaw_rad), self.spec, config=self.grid_config
+                rotate_points(self.points(k, idx), yaw), self.spec, config=self.grid_config
             )
             x = shift_grid(normalise_layers(grid), aug.shift_rows, aug.shift_cols)
             if crop_origin is not None:

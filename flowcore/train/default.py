@@ -57,6 +57,7 @@ def ship_checkpoint(
         loss_config=train_config_to_dict(config)["loss"],
         step=ckpt.extra.get("step"),
         name=config.name,
+        crop_cells=config.data.crop_cells,
     )
     record = {
         "sha256": hashlib.sha256(out.read_bytes()).hexdigest(),

@@ -120,8 +120,13 @@ def _train(
         model.load_state_dict(ckpt.model_state)
         opt.load_state_dict(ckpt.extra["optimizer"])
         start = int(ckpt.extra["step"])
-    elif resume and info.is_main:
-        print(f"flowviz train: no checkpoint in {out_dir}, starting from step 0", file=sys.stderr)
+    else:
+        if resume and info.is_main:
+            print(f"flowviz train: no checkpoint in {out_dir}, starting from step 0", file=sys.stderr)
+        if config.run.init_checkpoint is not None:
+            # every rank loads the same file, so DDP starts from identical weights
+            init = load_checkpoint(config.run.init_checkpoint, expect_model=config.model)
+            model.load_state_dict(init.model_state)
     net = DistributedDataParallel(model) if info.enabled else model
 
     if info.is_main:
@@ -203,13 +208,30 @@ def _train(
                     optimizer=opt.state_dict(),
                     step=done,
                     name=config.name,
+                    crop_cells=config.data.crop_cells,
+                )
+            if config.run.keep_every is not None and done % config.run.keep_every == 0:
+                save_checkpoint(
+                    out_dir / f"step_{done:06d}.pt",
+                    model,
+                    config.model,
+                    step=done,
+                    name=config.name,
+                    crop_cells=config.data.crop_cells,
                 )
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(loss=f"{float(result.total.detach()):.4f}")
     final = None
     if info.is_main and end == total:
-        final = save_checkpoint(out_dir / FINAL, model, config.model, step=total, name=config.name)
+        final = save_checkpoint(
+            out_dir / FINAL,
+            model,
+            config.model,
+            step=total,
+            name=config.name,
+            crop_cells=config.data.crop_cells,
+        )
         if bar is not None:
             bar.close()
     barrier(info)

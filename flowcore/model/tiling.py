@@ -1,0 +1,77 @@
+"""Inference on overlapping tiles of the training window's size.
+
+A network trained on ``crop_cells`` x ``crop_cells`` windows never saw a cell more than
+``crop_cells / 2`` cells from the zero padding of a border; FlowNetC's receptive field is
+larger than that, so on the whole 400 x 400 grid its deep features are out of distribution.
+Measured with the shipped checkpoint (128-cell windows) on twin 09, frames 0-300 every
+third: static EPE 0.96 m on the whole grid in one pass, 0.12 m on 144-cell tiles overlapping
+by 16 (docs/results.md). Tiles are blended with weights that ramp linearly over the
+overlap, so the seams are continuous.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+# (x_a, x_b) (N, C, h, w) -> flow_{b<-a} (N, 2, h, w) in cells at full resolution
+TileFlowFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
+    """First index of each tile along an axis of ``size`` cells: tiles of ``tile`` cells
+    at a stride of ``tile - overlap``, the last one flush with the end."""
+    if tile < 1 or not 0 <= overlap < tile:
+        raise ValueError(f"need tile >= 1 and 0 <= overlap < tile, got {tile}, {overlap}")
+    if size <= tile:
+        return [0]
+    starts = list(range(0, size - tile, tile - overlap))
+    return sorted({*starts, size - tile})
+
+
+def blend_ramp(tile: int, overlap: int, *, dtype=torch.float32) -> torch.Tensor:
+    """(tile,) weights along one axis: 1 inside, ramping down to 1 / (2 overlap) at the
+    ends (all ones without overlap)."""
+    i = torch.arange(tile, dtype=dtype)
+    if overlap <= 0:
+        return torch.ones(tile, dtype=dtype)
+    return torch.clamp(torch.minimum(i + 0.5, tile - i - 0.5) / overlap, max=1.0)
+
+
+def tiled_flow(
+    flow_fn: TileFlowFn,
+    x1: torch.Tensor,
+    x2: torch.Tensor,
+    *,
+    tile: int,
+    overlap: int = 16,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Forward and backward flow of (B, C, H, W) grids from tiles, one batched call.
+
+    Returns flow_{2<-1} at frame-1 cells and flow_{1<-2} at frame-2 cells, each (B, 2, H, W)
+    in cells. A grid no larger than ``tile`` is one tile (the plain whole-grid pass).
+    """
+    if x1.shape != x2.shape or x1.ndim != 4:
+        raise ValueError(f"x1, x2 must be equal (B, C, H, W), got {tuple(x1.shape)}, {tuple(x2.shape)}")
+    b, _, h, w = x1.shape
+    if h <= tile and w <= tile:
+        f = flow_fn(torch.cat([x1, x2]), torch.cat([x2, x1]))
+        return f[:b], f[b:]
+    th, tw = min(tile, h), min(tile, w)
+    overlap = min(overlap, th - 1, tw - 1)
+    rows, cols = tile_starts(h, th, overlap), tile_starts(w, tw, overlap)
+    origins = [(r, c) for r in rows for c in cols]
+    t1 = [x1[..., r : r + th, c : c + tw] for r, c in origins]
+    t2 = [x2[..., r : r + th, c : c + tw] for r, c in origins]
+    flows = flow_fn(torch.cat(t1 + t2), torch.cat(t2 + t1))  # (2 * n * B, 2, th, tw)
+    n = len(origins)
+    wt = (blend_ramp(th, overlap)[:, None] * blend_ramp(tw, overlap)[None, :]).to(flows)
+    out = flows.new_zeros(2 * b, 2, h, w)
+    wsum = flows.new_zeros(1, 1, h, w)
+    for k, (r, c) in enumerate(origins):
+        out[:b, :, r : r + th, c : c + tw] += flows[k * b : (k + 1) * b] * wt
+        out[b:, :, r : r + th, c : c + tw] += flows[(n + k) * b : (n + k + 1) * b] * wt
+        wsum[..., r : r + th, c : c + tw] += wt
+    out = out / wsum
+    return out[:b], out[b:]

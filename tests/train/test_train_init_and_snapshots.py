@@ -1,0 +1,105 @@
+"""``--init`` starts from given weights, ``run.keep_every`` keeps snapshots, the relative
+rotation turns only the second scan, and window-trained checkpoints infer on tiles."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from toy_sequence import ToySequence
+
+from flowcore.train.augment import sample_augmentation
+from flowcore.train.checkpoint import CheckpointError, load_checkpoint, load_model
+from flowcore.train.config import AugmentConfig, load_train_config
+from flowcore.train.data import PairSource
+from flowcore.train.loop import parameter_sha256, train
+
+TINY = Path(__file__).with_name("tiny.yaml")
+
+
+def _source(config):
+    return PairSource(config.data, config.grid, augment=config.augment, sequences=[ToySequence(6)])
+
+
+@pytest.fixture(scope="module")
+def config():
+    return load_train_config(TINY)
+
+
+def test_init_checkpoint_is_the_starting_point_and_keep_every_keeps_snapshots(tmp_path, config):
+    first = train(config, tmp_path / "a", steps=2, progress=False, source=_source(config))
+    init_path = first.final_checkpoint
+    init_model, _ = load_model(init_path)
+    cfg = dataclasses.replace(
+        config,
+        run=dataclasses.replace(config.run, init_checkpoint=str(init_path), keep_every=1),
+    )
+    second = train(cfg, tmp_path / "b", steps=2, progress=False, source=_source(cfg))
+    assert second.initial_params_sha256 == parameter_sha256(init_model)
+    assert second.final_params_sha256 != second.initial_params_sha256
+    snaps = sorted(p.name for p in (tmp_path / "b").glob("step_*.pt"))
+    assert snaps == ["step_000001.pt", "step_000002.pt"]
+    assert load_checkpoint(tmp_path / "b" / "step_000002.pt").extra["step"] == 2
+
+
+def test_init_checkpoint_for_another_model_is_refused(tmp_path, config):
+    other = dataclasses.replace(config, model=dataclasses.replace(config.model, width_mult=0.5))
+    run = train(other, tmp_path / "a", steps=1, progress=False, source=_source(other))
+    cfg = dataclasses.replace(
+        config, run=dataclasses.replace(config.run, init_checkpoint=str(run.final_checkpoint))
+    )
+    with pytest.raises(CheckpointError, match="another model configuration"):
+        train(cfg, tmp_path / "b", steps=1, progress=False, source=_source(cfg))
+
+
+def test_cli_init_refuses_a_missing_file(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "flowcore.cli", "train", "--config", str(TINY), "--out",
+         str(tmp_path / "r"), "--init", str(tmp_path / "nope.pt")],
+        capture_output=True, text=True,
+    )
+    assert r.returncode != 0 and "nope.pt" in r.stderr and "does not exist" in r.stderr
+
+
+def test_relative_rotation_turns_only_the_second_scan():
+    rng = np.random.default_rng(0)
+    cfg = AugmentConfig(enabled=True, rotation_deg=0.0, translation_m=0.0, relative_rotation_deg=2.0)
+    draws = [sample_augmentation(rng, cfg, cell_m=0.15) for _ in range(200)]
+    rel = np.degrees([d.relative_yaw_rad for d in draws])
+    assert all(d.yaw_rad == 0 for d in draws) and np.abs(rel).max() <= 2.0 and rel.std() > 0.8
+    # off: the same draws as a config without the field
+    a = sample_augmentation(np.random.default_rng(5), AugmentConfig(), cell_m=0.15)
+    b = sample_augmentation(np.random.default_rng(5), AugmentConfig(relative_rotation_deg=0.0), cell_m=0.15)
+    assert a == b and a.relative_yaw_rad == 0.0
+    with pytest.raises(ValueError, match="relative_rotation_deg"):
+        AugmentConfig(relative_rotation_deg=-1.0)
+
+
+def test_relative_rotation_changes_frame_two_only(config):
+    from flowcore.train.augment import PairAugmentation
+
+    src = _source(config)
+    plain = src.sample(0, PairAugmentation())
+    turned = src.sample(0, PairAugmentation(relative_yaw_rad=np.deg2rad(5.0)))
+    assert np.array_equal(plain[0], turned[0])
+    assert not np.array_equal(plain[1], turned[1])
+
+
+def test_checkpoint_trained_on_windows_infers_on_tiles(tmp_path, config):
+    from flowcore.pipeline import FlowPipeline
+
+    cfg = dataclasses.replace(config, data=dataclasses.replace(config.data, crop_cells=48))
+    src = PairSource(cfg.data, cfg.grid, augment=cfg.augment, sequences=[ToySequence(6)])
+    run = train(cfg, tmp_path, steps=1, progress=False, source=src)
+    pipe = FlowPipeline.from_checkpoint(run.final_checkpoint)
+    assert pipe.tile_cells == 48 + 16
+    whole = FlowPipeline.from_checkpoint(run.final_checkpoint, tile_cells=None)
+    x1, x2 = torch.rand(1, 5, 128, 128), torch.rand(1, 5, 128, 128)
+    fw_t, _ = pipe.infer(x1, x2)
+    fw_w, _ = whole.infer(x1, x2)
+    assert fw_t.shape == fw_w.shape == (1, 2, 128, 128) and torch.isfinite(fw_t).all()
