@@ -12,6 +12,7 @@ from typing import Annotated
 
 from fastapi import Depends, HTTPException, Path, Request
 
+from app.camera import CAMERA_VIEWS
 from app.catalogue import UnknownSequence
 from app.state import AppState, FrameOutOfRange
 from app.views import LEGENDS, VIEW_NAMES
@@ -61,23 +62,31 @@ def get_frame(seq: SeqDep, i: FrameParam, state: StateDep) -> FrameRef:
 FrameDep = Annotated[FrameRef, Depends(get_frame)]
 
 
-def get_view(view: ViewParam) -> str:
-    if view not in VIEW_NAMES:
+def _known(value: str, names, what: str) -> str:
+    """``value`` if it is one of ``names``, else a 404 naming the known ones."""
+    if value not in names:
         raise HTTPException(
-            404, f"unknown view {view[:64]!r}; views: {', '.join(sorted(VIEW_NAMES))}"
+            404, f"unknown {what} {value[:64]!r}; {what}s: {', '.join(sorted(names))}"
         )
-    return view
+    return value
+
+
+def get_view(view: ViewParam) -> str:
+    return _known(view, VIEW_NAMES, "view")
 
 
 ViewDep = Annotated[str, Depends(get_view)]
 
 
 def get_legend(name: LegendParam) -> str:
-    if name not in LEGENDS:
-        raise HTTPException(
-            404, f"unknown legend {name[:32]!r}; legends: {', '.join(sorted(LEGENDS))}"
-        )
-    return name
+    return _known(name, LEGENDS, "legend")
 
 
 LegendDep = Annotated[str, Depends(get_legend)]
+
+
+def get_camera_view(view: ViewParam) -> str:
+    return _known(view, CAMERA_VIEWS, "camera view")
+
+
+CameraViewDep = Annotated[str, Depends(get_camera_view)]

@@ -15,6 +15,7 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
+from app.camera import NoCamera
 from app.catalogue import UnknownSequence
 from app.jobs import JobConflict
 from app.model_store import SaveRefused
@@ -29,6 +30,7 @@ STATUS: tuple[tuple[type[BaseException], int], ...] = (
     (UnknownSequence, 404),
     (FrameOutOfRange, 404),
     (ViewUnavailable, 404),
+    (NoCamera, 404),
     (NoPair, 409),
     (JobConflict, 409),
     (SaveRefused, 409),

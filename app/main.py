@@ -7,6 +7,7 @@ from fastapi.staticfiles import StaticFiles
 
 from app.errors import install_error_handlers
 from app.routers import (
+    camera,
     current,
     extract,
     finetune,
@@ -28,7 +29,8 @@ def create_app(state: AppState, *, viewer_port: int | None = None) -> FastAPI:
     app = FastAPI(
         title="flowviz",
         version=__version__,
-        description="Self-supervised scene flow on lidar grid maps: views, results, loss weights, finetuning.",
+        description="Self-supervised scene flow on lidar grid maps and camera images: views, "
+        "results, loss weights, finetuning.",
     )
     app.state.flowviz = state
     app.state.viewer_port = viewer_port
@@ -36,6 +38,7 @@ def create_app(state: AppState, *, viewer_port: int | None = None) -> FastAPI:
         health,
         sequences,
         frames,
+        camera,
         trajectory,
         current,
         legend,

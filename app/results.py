@@ -28,20 +28,22 @@ class ResultKey:
 
 
 @dataclass
-class CachedPair:
-    result: PairResult
-    key: ResultKey
-    rendered: dict[str, np.ndarray | bytes] = field(default_factory=dict)
-    lock: threading.RLock = field(default_factory=threading.RLock, repr=False)  # renderings nest
-    _result_nbytes: int | None = field(default=None, repr=False)
+class Renderings:
+    """Renderings made lazily beside a cached value, each once, under the entry's own lock.
 
-    def nbytes(self) -> int:
-        if self._result_nbytes is None:
-            self._result_nbytes = result_nbytes(self.result)
-        extra = sum(
+    Values are arrays (made read-only: every client shares them) or bytes (PNGs); their
+    size counts towards the cache's (:meth:`rendered_nbytes`).
+    """
+
+    rendered: dict[str, np.ndarray | bytes] = field(default_factory=dict, kw_only=True)
+    lock: threading.RLock = field(
+        default_factory=threading.RLock, repr=False, kw_only=True
+    )  # renderings nest
+
+    def rendered_nbytes(self) -> int:
+        return sum(
             v.nbytes if isinstance(v, np.ndarray) else len(v) for v in list(self.rendered.values())
         )
-        return self._result_nbytes + extra
 
     def memo(
         self, name: str, make: Callable[[], np.ndarray | bytes]
@@ -58,8 +60,21 @@ class CachedPair:
             return value, True
 
 
-def result_nbytes(result: PairResult) -> int:
-    """Bytes held by the arrays of a result (grids, flows, masks, boxes), counted once each."""
+@dataclass
+class CachedPair(Renderings):
+    result: PairResult
+    key: ResultKey
+    _result_nbytes: int | None = field(default=None, repr=False)
+
+    def nbytes(self) -> int:
+        if self._result_nbytes is None:
+            self._result_nbytes = result_nbytes(self.result)
+        return self._result_nbytes + self.rendered_nbytes()
+
+
+def result_nbytes(result) -> int:
+    """Bytes held by the arrays of a result (grids, flows, masks, boxes; any dataclass),
+    counted once each."""
     seen: set[int] = set()
     total = 0
 

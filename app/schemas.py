@@ -84,6 +84,12 @@ class SequenceDetail(BaseModel):
     )
     views: list[str]
     legends: list[str]
+    camera_views: list[str] = Field(
+        description="GET .../frames/{i}/camera/{view}.png views; empty without camera images"
+    )
+    camera_flows: list[str] = Field(
+        description="flow sources of the camera views (?flow=): dis; gt on the twin"
+    )
 
 
 class CurrentOut(BaseModel):
@@ -233,14 +239,17 @@ class ExtractRequest(Strict):
         default=None, ge=0, le=10_000_000, description="frame i = pair (i-1, i); default current"
     )
     modality: Literal["grid", "camera"] = Field(
-        default="grid", description="camera: not built yet (422)"
+        default="grid",
+        description="grid: the grid maps' scene flow; camera: the optical flow of image_2 "
+        "(five-point levels, docs/camera_pipeline.md)",
     )
     depth: int = Field(
         default=2, ge=1, le=EXTRACT_MAX_DEPTH, description="levels incl. the ego motion"
     )
-    flow: ExtractFlow = Field(
-        default="model",
-        description="model: the served network's flow; gt: the twin's ground truth; dis: DIS",
+    flow: ExtractFlow | None = Field(
+        default=None,
+        description="model: the served network's flow (grid only: no camera network is "
+        "trained); gt: the twin's ground truth; dis: DIS. Default: model (grid), dis (camera)",
     )
     cells: ExtractCells = Field(
         default="occupied",
@@ -291,6 +300,69 @@ class ExtractOut(BaseModel):
     n_weighted_cells: int
     n_unexplained_cells: int
     mask_url: str = Field(description="PNG of the levels in their colours (frame 1's grid)")
+
+
+class CameraExtractMotionOut(BaseModel):
+    frame: str = Field(description="p2 = R p1 + t, camera 2 of frame 1 -> camera 2 of frame 2")
+    R: list[list[float | None]]
+    t_unit: list[float | None] = Field(description="unit translation (monocular: no scale)")
+    rotation_deg: float | None
+    params_deg: dict[str, float | None] = Field(description="the backend's five parameters")
+    relative_to_ego: dict[str, float | None] | None = Field(
+        description="rotation of R_0^T R_k (moving levels)"
+    )
+    scale_m: float | None = Field(default=None, description="level 0: |t| from the poses")
+    T_cam_2_from_1: list[list[float | None]] | None = Field(
+        default=None, description="level 0: the ego motion scaled by scale_m (camera 2)"
+    )
+    T_lidar_2_from_1: list[list[float | None]] | None = Field(
+        default=None, description="level 0: the same motion in the lidar frame"
+    )
+
+
+class CameraExtractLevelOut(BaseModel):
+    level: int = Field(description="0 = ego motion (static world)")
+    motion: CameraExtractMotionOut
+    n_cells: int = Field(description="pixels of the level")
+    n_inliers: int
+    n_candidate_cells: int
+    mean_residual_px: float | None = Field(description="mean epipolar error of its pixels")
+    parallax_px: float | None = Field(
+        description="median translational flow (small: t unobservable)"
+    )
+    colour: str = Field(description="#rrggbb of the level in mask.png")
+    gt_iou: float | None = Field(description="null without camera ground truth")
+    gt_instance: int | None
+    gt_moving: bool | None
+    rot_err_deg: float | None
+    t_dir_err_deg: float | None
+    gt_static_fraction: float | None
+
+
+class CameraImageOut(BaseModel):
+    width: int
+    height: int
+    K: list[list[float | None]] = Field(description="3x3 intrinsics of the images, pixels")
+    weights: str = Field(description="which pixels the levels explain")
+    scale_reference: str
+
+
+class CameraExtractOut(BaseModel):
+    seq: str
+    frame: int
+    pair: tuple[int, int]
+    modality: Literal["camera"]
+    flow: Literal["gt", "dis"]
+    cells: None = Field(default=None, description="grid only")
+    depth: int
+    model_version: int = Field(description="the served model's version (unused: no camera model)")
+    levels: list[CameraExtractLevelOut]
+    stopped_early: bool
+    stop_reason: str | None
+    n_weighted_cells: int = Field(description="pixels to explain")
+    n_unexplained_cells: int
+    mask_url: str = Field(description="PNG of the levels in their colours (frame i-1's pixels)")
+    image: CameraImageOut
 
 
 class ErrorOut(BaseModel):

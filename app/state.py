@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from app.cache import CacheStats, LruCache
+from app.camera import CameraStore
 from app.catalogue import Catalogue
 from app.config import ServeConfig
 from app.finetune import run_finetune_job
@@ -139,6 +140,7 @@ class AppState:
         self._closed = threading.Event()
         self.prefetcher = Prefetcher(self)
         self.player = Player(self)
+        self.camera = CameraStore(self)  # camera views: their own cache, model-independent
 
     # -- listeners -----------------------------------------------------------------------
     def subscribe(self, listener: Callable[[StateEvent], None]) -> Callable[[], None]:

@@ -34,7 +34,9 @@ COLUMNS = (
 )
 
 
-def run_eval(checkpoint: Path, frames: str, *, baselines: bool = False) -> dict:
+def run_eval(
+    checkpoint: Path, frames: str, *, baselines: bool = False, tile_cells: int | None = None
+) -> dict:
     cmd = [
         "flowviz",
         "eval",
@@ -48,6 +50,8 @@ def run_eval(checkpoint: Path, frames: str, *, baselines: bool = False) -> dict:
     ]
     if baselines:
         cmd.append("--baselines")
+    if tile_cells is not None:
+        cmd += ["--tile-cells", str(tile_cells)]
     print("$", " ".join(cmd), file=sys.stderr, flush=True)
     out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
     return json.loads(out)
@@ -100,6 +104,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", default="0:300")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--curves", type=Path, required=True)
+    p.add_argument(
+        "--tile-cells",
+        type=int,
+        default=None,
+        help="passed to flowviz eval (runs trained before checkpoints recorded their window)",
+    )
+    p.add_argument("--no-baselines", action="store_true", help="no baseline rows")
     args = p.parse_args(argv)
 
     runs = {f"id{i}": args.runs / f"id{i}" for i in range(1, 6)}
@@ -111,7 +122,12 @@ def main(argv: list[str] | None = None) -> int:
         if not ckpt.is_file():
             print(f"{name}: no {ckpt}, skipped", file=sys.stderr)
             continue
-        results[name] = run_eval(ckpt, args.frames, baselines=(name == "default"))
+        results[name] = run_eval(
+            ckpt,
+            args.frames,
+            baselines=(name == "default" and not args.no_baselines),
+            tile_cells=args.tile_cells,
+        )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2) + "\n")
     plot_curves(runs, args.curves)

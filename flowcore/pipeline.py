@@ -162,6 +162,7 @@ class FlowPipeline:
     @torch.inference_mode()
     def infer(self, x1: torch.Tensor, x2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Full-resolution forward and backward flow (B, 2, H, W) in cells."""
+
         def flow_fn(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
             return upsample_flow(self.model(a, b)[0], a.shape[-2:])
 

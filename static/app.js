@@ -7,6 +7,7 @@ const $ = (id) => document.getElementById(id);
 const ui = {
   seq: null, frame: 0, frames: 1, playing: false, version: 0, modelVersion: 0,
   weightsRev: 0, pendingFrame: null, putting: false, jobTimer: null, viewNames: [],
+  cameraViews: [], cameraFlow: "dis",
 };
 
 async function api(method, url, body) {
@@ -93,8 +94,38 @@ function buildViews(names) {
   $("views").innerHTML = names.map((n) => `<figure class="view"><img id="view-${n}" alt="${n}" data-view="${n}"><figcaption>${n}</figcaption></figure>`).join("");
 }
 
+// Camera views (GET .../camera/{view}.png): frame i's image, the pair's optical flow and
+// masks; only for sequences with camera images (detail.camera_views non-empty).
+const CAMERA_CAPTIONS = {
+  image: "image (frame i)", optical_flow: "optical flow (i-1 → i)",
+  reference_mask: "reference mask (white = on its epipolar line)", motion_mask: "static mask (white = static)",
+};
+
+function buildCameraViews(detail) {
+  ui.cameraViews = detail.camera_views || [];
+  $("camera-section").hidden = ui.cameraViews.length === 0;
+  const flows = detail.camera_flows || [];
+  if (!flows.includes(ui.cameraFlow)) ui.cameraFlow = flows[0] || "dis";
+  $("camera-flow").innerHTML = flows.map((f) => `<option value="${f}"${f === ui.cameraFlow ? " selected" : ""}>${f}</option>`).join("");
+  $("camera-views").innerHTML = ui.cameraViews.map((n) =>
+    `<figure class="view"><img id="camera-${n}" alt="camera ${n}"><figcaption>${CAMERA_CAPTIONS[n] || n}</figcaption></figure>`).join("");
+}
+
+function loadCameraViews(frame) {
+  if (!ui.cameraViews.length) return;
+  $("camera-views").style.opacity = frame === 0 ? "0.25" : "1";
+  if (frame === 0) return;
+  for (const n of ui.cameraViews) {
+    const img = $(`camera-${n}`);
+    img.onerror = () => { img.nextElementSibling.textContent = `${CAMERA_CAPTIONS[n] || n}: not available`; };
+    img.nextElementSibling.textContent = CAMERA_CAPTIONS[n] || n;
+    img.src = `/api/sequences/${ui.seq}/frames/${frame}/camera/${n}.png?flow=${ui.cameraFlow}`;
+  }
+}
+
 async function loadFrame() {
   const frame = ui.frame;
+  loadCameraViews(frame);
   if (frame === 0) {
     $("no-pair").hidden = false;
     $("views").style.opacity = "0.25";
@@ -329,6 +360,7 @@ async function main() {
   setFrameControls(cur);
   const detail = await api("GET", `/api/sequences/${cur.seq}`);
   buildViews(detail.views);
+  buildCameraViews(detail);
   const ft = await api("GET", "/api/finetune/settings");
   $("ft-steps").value = ft.steps; $("ft-lr").value = ft.lr; $("ft-sigma").value = ft.sigma_cells;
   await Promise.all([buildWeights(), refreshModel()]);
@@ -341,9 +373,12 @@ async function main() {
   $("fps").addEventListener("change", () => putCurrent({ fps: parseFloat($("fps").value) }));
   $("seq").addEventListener("change", async () => {
     await putCurrent({ seq: $("seq").value });
-    buildViews((await api("GET", `/api/sequences/${ui.seq}`)).views);
+    const d = await api("GET", `/api/sequences/${ui.seq}`);
+    buildViews(d.views);
+    buildCameraViews(d);
     await loadFrame();
   });
+  $("camera-flow").addEventListener("change", () => { ui.cameraFlow = $("camera-flow").value; loadCameraViews(ui.frame); });
   $("traj-compute").addEventListener("click", computeTrajectory);
   $("ft-run").addEventListener("click", runFinetune);
   $("ft-reset").addEventListener("click", resetModel);

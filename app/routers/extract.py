@@ -11,21 +11,30 @@ Both, and the viewer's extraction panel, go through :func:`extraction_views`, me
 the cached pair (as the view PNGs are) by flow source and depth, so they follow the model
 version and the pair's cache life; the computation runs under the entry's own lock, never
 the state's.
+
+``modality: camera`` runs the camera pipeline's recursive extraction on the optical flow
+of the pair's images (:mod:`app.camera_extract`; flow ``dis``, the default there, or
+``gt`` on the twin; ``model`` is a 422: no camera network is trained). The response has the
+grid's top-level keys (``cells`` null), camera levels (unit t, pixels, epipolar residuals)
+and an ``image`` record; ``mask.png?modality=camera`` is the levels on frame i-1's image
+pixels.
 """
 
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Response
 
+from app.camera_extract import camera_extraction
 from app.deps import FrameDep, StateDep
 from app.results import CachedPair
 from app.schemas import (
     EXTRACT_MAX_DEPTH,
+    CameraExtractOut,
     ErrorOut,
     ExtractCells,
     ExtractFlow,
@@ -43,12 +52,17 @@ from flowcore.viz import encode_png
 router = APIRouter(tags=["extract"])
 
 ERRORS = {
-    404: {"model": ErrorOut},
+    404: {"model": ErrorOut, "description": "unknown sequence or frame; camera: no images"},
     409: {"model": ErrorOut, "description": "frame 0 has no pair"},
-    422: {"model": ErrorOut, "description": "bad body; camera modality; gt flow off the twin"},
+    422: {
+        "model": ErrorOut,
+        "description": "bad body; gt flow off the twin; camera with model flow; no motion fits",
+    },
 }
-CAMERA_NOT_BUILT = (
-    "modality 'camera': the camera extraction pipeline (paper Sec. IV) is not built yet; use 'grid'"
+Modality = Literal["grid", "camera"]
+CAMERA_NO_MODEL = (
+    "modality 'camera' with flow 'model': no camera checkpoint yet (no camera network is "
+    "trained); use flow 'dis' or 'gt'"
 )
 
 
@@ -97,15 +111,26 @@ def extraction_views(
     return ExtractionViews(json.loads(raw), png, level_map_2, entry)
 
 
-def mask_url(seq: str, frame: int, flow: str, cells: str, depth: int) -> str:
-    return (
-        f"/api/sequences/{seq}/frames/{frame}/extract/mask.png"
-        f"?depth={depth}&flow={flow}&cells={cells}"
-    )
+def mask_url(seq: str, frame: int, flow: str, cells: str | None, depth: int) -> str:
+    """The levels PNG of an extraction; ``cells`` None: the camera modality."""
+    base = f"/api/sequences/{seq}/frames/{frame}/extract/mask.png?depth={depth}&flow={flow}"
+    return f"{base}&modality=camera" if cells is None else f"{base}&cells={cells}"
 
 
-@router.post("/api/extract", response_model=ExtractOut, responses=ERRORS)
-def extract(body: ExtractRequest, state: StateDep) -> ExtractOut:
+def _camera_flow(flow: str | None) -> str:
+    if flow == "model":
+        raise HTTPException(422, CAMERA_NO_MODEL)
+    return flow or "dis"
+
+
+@router.post(
+    "/api/extract",
+    response_model=ExtractOut | CameraExtractOut,
+    responses=ERRORS,
+    description="Recursive rigid-motion extraction of the pair (i-1, i): grid (scene flow "
+    "of the grid maps) or camera (optical flow of image_2, five-point levels).",
+)
+def extract(body: ExtractRequest, state: StateDep) -> ExtractOut | CameraExtractOut:
     cur = state.current
     seq = body.seq or cur.seq
     state.catalogue.entry(seq)  # unknown sequence: 404
@@ -115,19 +140,27 @@ def extract(body: ExtractRequest, state: StateDep) -> ExtractOut:
             raise HTTPException(422, f"frame is required for a sequence ({seq!r}) not shown now")
         frame = cur.frame
     state.check_frame(seq, frame)  # out of range: 404
+    common = {"seq": seq, "frame": frame, "pair": (frame - 1, frame), "depth": body.depth}
     if body.modality == "camera":
-        raise HTTPException(422, CAMERA_NOT_BUILT)
-    views = extraction_views(state, seq, frame, flow=body.flow, depth=body.depth, cells=body.cells)
+        flow = _camera_flow(body.flow)
+        views = camera_extraction(state, seq, frame, flow=flow, depth=body.depth)
+        return CameraExtractOut(
+            **common,
+            modality="camera",
+            flow=flow,
+            model_version=state.model_version,
+            mask_url=mask_url(seq, frame, flow, None, body.depth),
+            **views.record,
+        )
+    flow = body.flow or "model"
+    views = extraction_views(state, seq, frame, flow=flow, depth=body.depth, cells=body.cells)
     return ExtractOut(
-        seq=seq,
-        frame=frame,
-        pair=(frame - 1, frame),
+        **common,
         modality="grid",
-        flow=body.flow,
+        flow=flow,
         cells=body.cells,
-        depth=body.depth,
         model_version=views.entry.key.model_version,
-        mask_url=mask_url(seq, frame, body.flow, body.cells, body.depth),
+        mask_url=mask_url(seq, frame, flow, body.cells, body.depth),
         **views.record,
     )
 
@@ -141,8 +174,16 @@ def extract_mask_png(
     frame: FrameDep,
     state: StateDep,
     depth: Annotated[int, Query(ge=1, le=EXTRACT_MAX_DEPTH)] = 2,
-    flow: Annotated[ExtractFlow, Query()] = "model",
+    flow: Annotated[
+        ExtractFlow | None, Query(description="default: model (grid), dis (camera)")
+    ] = None,
     cells: Annotated[ExtractCells, Query()] = "occupied",
+    modality: Annotated[Modality, Query()] = "grid",
 ) -> Response:
-    views = extraction_views(state, frame.seq, frame.index, flow=flow, depth=depth, cells=cells)
-    return Response(views.png, media_type="image/png", headers={"Cache-Control": "no-cache"})
+    if modality == "camera":
+        f = _camera_flow(flow)
+        png = camera_extraction(state, frame.seq, frame.index, flow=f, depth=depth).png
+    else:
+        f = flow or "model"
+        png = extraction_views(state, frame.seq, frame.index, flow=f, depth=depth, cells=cells).png
+    return Response(png, media_type="image/png", headers={"Cache-Control": "no-cache"})

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from app.camera import CAMERA_VIEWS
 from app.deps import SeqDep, StateDep
 from app.schemas import SequenceDetail, SequenceSummary
 from app.views import FLOW_VIEWS, LAYER_VIEWS, LEGENDS, MASK_VIEWS
@@ -30,6 +31,7 @@ def list_sequences(state: StateDep) -> list[SequenceSummary]:
 def sequence_detail(seq: SeqDep, state: StateDep) -> SequenceDetail:
     source = state.catalogue.entry(seq).source
     flows = [v for v in FLOW_VIEWS if v != "gt_flow" or source == "twin"]
+    camera = state.camera.has_camera(seq)
     return SequenceDetail(
         seq=seq,
         source=source,
@@ -37,4 +39,10 @@ def sequence_detail(seq: SeqDep, state: StateDep) -> SequenceDetail:
         first_pair_frame=1,
         views=[*flows, *MASK_VIEWS, *LAYER_VIEWS],
         legends=sorted(LEGENDS),
+        camera_views=list(CAMERA_VIEWS) if camera else [],
+        camera_flows=(
+            (["dis", "gt"] if hasattr(state.sequence(seq), "camera_gt") else ["dis"])
+            if camera
+            else []
+        ),
     )

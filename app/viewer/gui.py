@@ -20,6 +20,7 @@ from app.jobs import MAX_FINETUNE_STEPS, FinetuneJob, JobConflict
 from app.model_store import SaveRefused
 from app.schemas import EXTRACT_MAX_DEPTH
 from app.state import LOSS_WEIGHT_FIELDS, MAX_FPS, MIN_FPS, AppState
+from app.viewer.camera_panel import CameraPanel
 from app.viewer.scene import POINT_COLOURINGS, SceneOptions
 from app.views import FLOW_VIEWS, LAYER_VIEWS, MASK_VIEWS
 from flowcore.conventions import yaw_of
@@ -116,6 +117,8 @@ class ViewerGui:
             with tabs.add_tab("Layers"):
                 for name in LAYER_VIEWS:
                     self.images[name] = gui.add_image(blank, label=name, format="jpeg")
+            with tabs.add_tab("Camera"):
+                self.camera = CameraPanel(gui, on_change=on_scene_option)
         with gui.add_folder("Loss weights"):
             weights = state.loss_weights()
             gui.add_markdown("log10 of each weight; far left = 0 (term off)")

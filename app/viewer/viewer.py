@@ -209,6 +209,7 @@ class Viewer:
                 reference_T = invert_se3(poses[cur.frame]) @ poses[cur.frame - 1]
             self.scene.draw(cur.frame, scan, result, ground, trajectory, options)
             self.gui.show_result(result, thumbnails, reference_T=reference_T, model_version=version)
+            self.gui.camera.update(state, cur.seq, cur.frame)
         finally:
             timer.cancel()
             self.gui.set_busy(False)

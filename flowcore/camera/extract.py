@@ -42,6 +42,10 @@ from flowcore.camera.odometry import EssentialFit, five_point_motion, rotation_e
 from flowcore.errors import DegenerateInputError
 
 _EIGHT = np.ones((3, 3), bool)
+# inlier threshold per flow source (px, images at the twin's scale 0.5): the ground-truth
+# flow's static pixels lie within 1e-6 px of their lines, DIS's within ~0.7 px (p90);
+# what ``flowviz extract`` and the app's ``POST /api/extract`` use
+DEFAULT_THRESHOLD_PX: dict[str, float] = {"gt": 0.1, "dis": 1.0}
 
 
 @dataclass(frozen=True)

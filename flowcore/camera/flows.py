@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 import torch
 
+from flowcore.errors import FlowvizError
 from flowcore.frame import CameraGT
 from flowcore.losses.occlusion import occlusion_mask
 from flowcore.losses.warp import border_mask
@@ -71,3 +72,31 @@ def dis_camera_flow(image_1: np.ndarray, image_2: np.ndarray) -> CameraPairFlow:
     tf, tb = torch.from_numpy(fw)[None], torch.from_numpy(bw)[None]
     w = (occlusion_mask(tf, tb) * border_mask(tf))[0, 0].numpy()
     return CameraPairFlow(fw, w.astype(np.float32), "dis", flow_bw=bw)
+
+
+def camera_pair_flow(
+    source: str,
+    image_1: np.ndarray | None,
+    image_2: np.ndarray | None,
+    gt: CameraGT | None,
+    *,
+    pair: tuple[int, int] | None = None,
+) -> CameraPairFlow:
+    """The flow of a pair from ``source``: "gt" takes ``gt`` (frame 1's camera ground
+    truth), "dis" the two (H, W, 3) uint8 images. ``pair`` (frame indices) names the
+    frames in error messages.
+
+    Raises:
+        FlowvizError: unknown source, no camera ground truth for "gt" (only the twin has
+            it), a missing image for "dis".
+    """
+    where = "" if pair is None else f"pair ({pair[0]}, {pair[1]}): "
+    if source == "gt":
+        if gt is None:
+            raise FlowvizError(f"{where}gt flow needs camera ground truth, which only the twin has")
+        return gt_camera_flow(gt)
+    if source == "dis":
+        if image_1 is None or image_2 is None:
+            raise FlowvizError(f"{where}no camera image (image_2) for the dis flow")
+        return dis_camera_flow(image_1, image_2)
+    raise FlowvizError(f"camera flow source {source!r}: choose {', '.join(CAMERA_FLOW_SOURCES)}")

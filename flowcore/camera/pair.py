@@ -15,12 +15,7 @@ import numpy as np
 
 from flowcore.camera.evaluate import CameraLevelScore, score_camera_levels
 from flowcore.camera.extract import CameraExtractConfig, CameraExtraction, extract_camera_motions
-from flowcore.camera.flows import (
-    CAMERA_FLOW_SOURCES,
-    CameraPairFlow,
-    dis_camera_flow,
-    gt_camera_flow,
-)
+from flowcore.camera.flows import CameraPairFlow, camera_pair_flow
 from flowcore.camera.odometry import reference_translation_norm
 from flowcore.camera.report import camera_extraction_record
 from flowcore.camera.truth import agent_camera_motions, ego_camera_motion, ego_lidar_motion
@@ -82,9 +77,21 @@ class CameraPairResult:
         return np.clip(out, 0, 255).astype(np.uint8)
 
 
-def _camera_gt(seq: Sequence, index: int) -> CameraGT | None:
+def camera_gt_of(seq: Sequence, index: int) -> CameraGT | None:
+    """Frame ``index``'s camera ground truth where the sequence has it (the twin), else None."""
     get = getattr(seq, "camera_gt", None)
     return None if get is None else get(index)
+
+
+def camera_of(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+    """(3, 3) K of the images and (4, 4) T_cam2_from_lidar of a frame.
+
+    Raises:
+        FlowvizError: the frame has no camera calibration.
+    """
+    if frame.P2 is None or frame.T_cam2_from_lidar is None:
+        raise FlowvizError(f"frame {frame.index}: no camera calibration (P2, T_cam2_from_lidar)")
+    return np.asarray(frame.P2, dtype=np.float64)[:3, :3], frame.T_cam2_from_lidar
 
 
 def camera_pair(
@@ -102,35 +109,41 @@ def camera_pair(
         FlowvizError: unknown source, no camera calibration or image, no ground truth for
             ``gt``.
     """
-    if source not in CAMERA_FLOW_SOURCES:
-        raise FlowvizError(
-            f"camera flow source {source!r}: choose {', '.join(CAMERA_FLOW_SOURCES)}"
-        )
     f1, f2 = seq.frame(frame - 1), seq.frame(frame)
-    if f1.P2 is None or f1.T_cam2_from_lidar is None:
-        raise FlowvizError(f"frame {f1.index}: no camera calibration (P2, T_cam2_from_lidar)")
-    K = np.asarray(f1.P2, dtype=np.float64)[:3, :3]
-    gt = _camera_gt(seq, f1.index)
-    if source == "gt":
-        if gt is None:
-            raise FlowvizError(
-                f"--flow gt: frame {f1.index} has no camera ground truth (only the twin has it)"
-            )
-        flow = gt_camera_flow(gt)
-        image_1 = f1.image_2
-    else:
-        image_1, image_2 = f1.image_2, f2.image_2
-        if image_1 is None or image_2 is None:
-            raise FlowvizError(f"frames {f1.index}, {f2.index}: no camera image (image_2)")
-        flow = dis_camera_flow(image_1, image_2)
+    camera_of(f1)  # no calibration: fail before rendering anything
+    gt = camera_gt_of(seq, f1.index)
+    image_1 = f1.image_2
+    image_2 = f2.image_2 if source == "dis" else None
+    flow = camera_pair_flow(source, image_1, image_2, gt, pair=(f1.index, f2.index))
+    return extract_camera_pair(f1, f2, flow, gt, depth=depth, config=config, image_1=image_1)
+
+
+def extract_camera_pair(
+    frame_1: Frame,
+    frame_2: Frame,
+    flow: CameraPairFlow,
+    gt: CameraGT | None,
+    *,
+    depth: int,
+    config: CameraExtractConfig = CameraExtractConfig(),
+    image_1: np.ndarray | None = None,
+) -> CameraPairResult:
+    """The recursive extraction of a pair's flow (2, H, W px at frame 1's pixels), scored
+    against ``gt`` (frame 1's camera ground truth) when given; level 0's scale from the
+    frames' poses.
+
+    Raises:
+        FlowvizError: no camera calibration. DegenerateInputError: no motion fits.
+    """
+    K, T_cam_from_lidar = camera_of(frame_1)
     extraction = extract_camera_motions(flow.flow, K, flow.weights, depth=depth, config=config)
     scores = None
     if gt is not None:
         scores = score_camera_levels(
             extraction,
             gt,
-            ego_motion=ego_camera_motion(f1, f2),
-            agent_motions=agent_camera_motions(f1.boxes, f2.boxes, f1.T_cam2_from_lidar),
+            ego_motion=ego_camera_motion(frame_1, frame_2),
+            agent_motions=agent_camera_motions(frame_1.boxes, frame_2.boxes, T_cam_from_lidar),
         )
-    norm = reference_translation_norm(ego_lidar_motion(f1, f2), f1.T_cam2_from_lidar)
-    return CameraPairResult(f1, f2, K, flow, extraction, scores, image_1, norm)
+    norm = reference_translation_norm(ego_lidar_motion(frame_1, frame_2), T_cam_from_lidar)
+    return CameraPairResult(frame_1, frame_2, K, flow, extraction, scores, image_1, norm)

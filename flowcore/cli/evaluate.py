@@ -1,4 +1,12 @@
-"""``flowviz eval --seq 09 [--data ROOT] [--checkpoint CKPT] [--frames A:B] [--baselines] [--json]``."""
+"""``flowviz eval --seq 09 [--data ROOT] [--checkpoint CKPT] [--frames A:B] [--baselines]
+[--modality grid|camera] [--json]``.
+
+``--modality grid`` (the default): the grid rows of :mod:`flowcore.eval.runner` (model and,
+with ``--baselines``, zero / DIS / Farneback / GT flow / KISS-ICP). ``--modality camera``:
+the camera odometry rows of :mod:`flowcore.eval.camera_runner` (``camera_dis`` and, with
+``--baselines``, ``camera_gt_flow``; no ``model`` row, no camera network being trained),
+scored in the same frame and with the same metrics; EPE in pixels there (``units``).
+"""
 
 from __future__ import annotations
 
@@ -30,21 +38,81 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped checkpoint")
     p.add_argument("--frames", default="0:200", help="A:B, B exclusive (default 0:200)")
     p.add_argument(
-        "--baselines", action="store_true", help="add zero, DIS, Farneback, GT flow, KISS-ICP rows"
+        "--baselines",
+        action="store_true",
+        help="grid: add zero, DIS, Farneback, GT flow, KISS-ICP rows; camera: add camera_gt_flow",
+    )
+    p.add_argument(
+        "--modality",
+        choices=("grid", "camera"),
+        default="grid",
+        help="grid (default): lidar grid-map rows; camera: five-point camera odometry rows",
+    )
+    p.add_argument(
+        "--tile-cells",
+        type=int,
+        default=None,
+        help="run the network on overlapping tiles of N cells (0: the whole grid in one pass); "
+        "default: the checkpoint's training window + 16",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
 def run(args: argparse.Namespace) -> int:
-    from flowcore.eval.runner import evaluate, format_table
-    from flowcore.pipeline import FlowPipeline
     from flowcore.sources import open_sequence
 
+    if args.modality == "camera" and args.checkpoint is not None:
+        raise FlowvizError(
+            f"--checkpoint {args.checkpoint}: --modality camera has no network to load "
+            "(no camera network is trained yet)"
+        )
     seq = open_sequence(args.seq, args.data)
     frames = parse_frames(args.frames, len(seq))
+    if args.modality == "camera":
+        return _run_camera(args, seq, frames)
+    return _run_grid(args, seq, frames)
+
+
+def _report(args: argparse.Namespace, out: dict, frames: range, *, epe_unit: str) -> int:
+    from flowcore.eval.rows import format_table
+
+    out.update(
+        {
+            "sequence": args.seq,
+            "source": "kitti" if args.data else "twin",
+            "frames": [frames.start, frames.stop],
+        }
+    )
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(format_table(out["rows"], epe_unit=epe_unit))
+    for note in [out.get("note"), *out.get("notes", [])]:
+        if note:
+            print(f"note: {note}")
+    return 0
+
+
+def _run_camera(args: argparse.Namespace, seq, frames: range) -> int:
+    from flowcore.eval.camera_runner import evaluate_camera
+
+    out = evaluate_camera(seq, frames=frames, baselines=args.baselines, progress=True)
+    out.update({"checkpoint": None, "note": None})
+    return _report(args, out, frames, epe_unit="px")
+
+
+def _run_grid(args: argparse.Namespace, seq, frames: range) -> int:
+    from flowcore.eval.runner import evaluate
+    from flowcore.pipeline import FlowPipeline
+
     note = None
+    kwargs = {}
+    if args.tile_cells is not None:
+        if args.tile_cells < 0 or 0 < args.tile_cells < 32:
+            raise FlowvizError(f"--tile-cells {args.tile_cells}: need 0 (whole grid) or >= 32")
+        kwargs["tile_cells"] = args.tile_cells or None
     try:
-        pipeline = FlowPipeline.from_checkpoint(args.checkpoint)
+        pipeline = FlowPipeline.from_checkpoint(args.checkpoint, **kwargs)
     except FlowvizError as exc:
         if args.checkpoint is not None:
             raise
@@ -54,17 +122,9 @@ def run(args: argparse.Namespace) -> int:
     out = evaluate(seq, pipeline, frames=frames, baselines=args.baselines, progress=True)
     out.update(
         {
-            "sequence": args.seq,
-            "source": "kitti" if args.data else "twin",
-            "frames": [frames.start, frames.stop],
             "checkpoint": str(pipeline.checkpoint_path) if pipeline.checkpoint_path else None,
+            "tile_cells": pipeline.tile_cells,
             "note": note,
         }
     )
-    if args.json:
-        print(json.dumps(out))
-    else:
-        print(format_table(out["rows"]))
-        if note:
-            print(f"note: {note}")
-    return 0
+    return _report(args, out, frames, epe_unit="m")

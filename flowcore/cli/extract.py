@@ -213,13 +213,12 @@ def format_levels(out: dict) -> str:
 
 # --- camera branch (flowcore.camera; docs/camera_pipeline.md) --------------------------
 
-CAMERA_DEFAULT_THRESHOLD_PX = {"gt": 0.1, "dis": 1.0}
-
 
 def _camera_config(args):
     from flowcore.camera import CameraExtractConfig
+    from flowcore.camera.extract import DEFAULT_THRESHOLD_PX
 
-    kw = {"inlier_threshold_px": CAMERA_DEFAULT_THRESHOLD_PX[args.flow]}
+    kw = {"inlier_threshold_px": DEFAULT_THRESHOLD_PX[args.flow]}
     if args.threshold is not None:
         kw["inlier_threshold_px"] = args.threshold
     if args.min_cells is not None:

@@ -29,7 +29,9 @@ class GridSpec:
 
     def __post_init__(self) -> None:
         if not (self.extent_m > 0 and self.cell_m > 0):
-            raise ValueError(f"extent_m and cell_m must be positive, got {self.extent_m}, {self.cell_m}")
+            raise ValueError(
+                f"extent_m and cell_m must be positive, got {self.extent_m}, {self.cell_m}"
+            )
         n = self.extent_m / self.cell_m
         if abs(n - round(n)) > 1e-6:
             raise ValueError(f"extent_m={self.extent_m} is not a multiple of cell_m={self.cell_m}")

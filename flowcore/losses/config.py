@@ -87,9 +87,15 @@ class LossConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pyramid_weights", tuple(float(x) for x in self.pyramid_weights))
-        object.__setattr__(self, "data_layer_weights", tuple(float(x) for x in self.data_layer_weights))
-        if not self.data_layer_weights or any(not math.isfinite(x) or x < 0 for x in self.data_layer_weights):
-            raise ValueError(f"LossConfig.data_layer_weights must be non-empty, finite, >= 0: {self.data_layer_weights}")
+        object.__setattr__(
+            self, "data_layer_weights", tuple(float(x) for x in self.data_layer_weights)
+        )
+        if not self.data_layer_weights or any(
+            not math.isfinite(x) or x < 0 for x in self.data_layer_weights
+        ):
+            raise ValueError(
+                f"LossConfig.data_layer_weights must be non-empty, finite, >= 0: {self.data_layer_weights}"
+            )
         for name in ("w_data", "w_motion", "w_spatial", "w_mask_reg", "occ_alpha1", "occ_alpha2"):
             v = getattr(self, name)
             if (

@@ -53,7 +53,9 @@ def tiled_flow(
     in cells. A grid no larger than ``tile`` is one tile (the plain whole-grid pass).
     """
     if x1.shape != x2.shape or x1.ndim != 4:
-        raise ValueError(f"x1, x2 must be equal (B, C, H, W), got {tuple(x1.shape)}, {tuple(x2.shape)}")
+        raise ValueError(
+            f"x1, x2 must be equal (B, C, H, W), got {tuple(x1.shape)}, {tuple(x2.shape)}"
+        )
     b, _, h, w = x1.shape
     if h <= tile and w <= tile:
         f = flow_fn(torch.cat([x1, x2]), torch.cat([x2, x1]))

@@ -5,8 +5,9 @@ Both parts are exact: the rotation turns the points of both scans about the sens
 gridding (so the shadow layer's rays still start at the sensor), the translation shifts both
 finished grids by a whole number of cells (zero fill: nothing was observed there). A pair
 with relative motion T then shows ``A T A^-1`` — the direction of travel turns, which is
-what balances KITTI's mostly forward motion. The optional relative rotation (not in the
-paper) turns the second scan alone by D about the sensor, so the pair shows D A T A^-1.
+what balances KITTI's mostly forward motion. The optional relative rotation and shift (not
+in the paper) turn the second scan alone by D about the sensor and move its grid by whole
+cells S, so the pair shows S D A T A^-1.
 """
 
 from __future__ import annotations
@@ -21,13 +22,15 @@ from flowcore.train.config import AugmentConfig
 @dataclass(frozen=True)
 class PairAugmentation:
     """Rotation about the sensor (rad, counter-clockwise about z) and grid shift in cells,
-    both applied to both scans; ``relative_yaw_rad`` turns the second scan only (it adds
-    a relative rotation to the pair's motion)."""
+    both applied to both scans; ``relative_yaw_rad`` turns the second scan only and
+    ``relative_shift_*`` move the second grid only (they add to the pair's motion)."""
 
     yaw_rad: float = 0.0
     shift_rows: int = 0
     shift_cols: int = 0
     relative_yaw_rad: float = 0.0
+    relative_shift_rows: int = 0
+    relative_shift_cols: int = 0
 
 
 def sample_augmentation(
@@ -40,9 +43,17 @@ def sample_augmentation(
     tx, ty = rng.uniform(-config.translation_m, config.translation_m, size=2)
     rel = 0.0
     if config.relative_rotation_deg > 0:  # drawn last: older configs sample as before
-        rel = float(np.deg2rad(rng.uniform(-config.relative_rotation_deg, config.relative_rotation_deg)))
+        rel = float(
+            np.deg2rad(rng.uniform(-config.relative_rotation_deg, config.relative_rotation_deg))
+        )
+    rel_r = rel_c = 0
+    if config.relative_shift_cells > 0:
+        n = config.relative_shift_cells
+        rel_r, rel_c = (int(v) for v in rng.integers(-n, n + 1, size=2))
     # rows run along -x, columns along -y (flowcore.conventions)
-    return PairAugmentation(yaw, int(round(-tx / cell_m)), int(round(-ty / cell_m)), rel)
+    return PairAugmentation(
+        yaw, int(round(-tx / cell_m)), int(round(-ty / cell_m)), rel, rel_r, rel_c
+    )
 
 
 def rotate_points(points_lidar: np.ndarray, yaw_rad: float) -> np.ndarray:

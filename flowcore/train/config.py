@@ -48,8 +48,21 @@ class AugmentConfig:
     # on the twin learned to shrink rotation: the yaw fitted to its flow was 0.17 x the
     # true yaw on twin 09 (docs/results.md). 0 = off (and draws no random number).
     relative_rotation_deg: float = 0.0
+    # Not in the paper: an extra shift of the second grid only, a whole number of cells
+    # uniform in [-n, n] per axis, so that pairs show flow across the direction of travel
+    # too. Without it the stage-1 network answered a pure 5-cell shift across the rows
+    # with no flow at all (docs/results.md). 0 = off (and draws no random number).
+    relative_shift_cells: int = 0
 
     def __post_init__(self) -> None:
+        if (
+            isinstance(self.relative_shift_cells, bool)
+            or not isinstance(self.relative_shift_cells, int)
+            or self.relative_shift_cells < 0
+        ):
+            raise ValueError(
+                f"augment.relative_shift_cells must be an int >= 0, got {self.relative_shift_cells!r}"
+            )
         for name in ("rotation_deg", "translation_m", "relative_rotation_deg"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0:

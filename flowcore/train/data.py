@@ -85,11 +85,17 @@ class PairSource:
         """
         k, i = self.pairs[pair]
         out = []
-        for idx, yaw in ((i, aug.yaw_rad), (i + 1, aug.yaw_rad + aug.relative_yaw_rad)):
+        second = (
+            i + 1,
+            aug.yaw_rad + aug.relative_yaw_rad,
+            aug.shift_rows + aug.relative_shift_rows,
+            aug.shift_cols + aug.relative_shift_cols,
+        )
+        for idx, yaw, rows, cols in ((i, aug.yaw_rad, aug.shift_rows, aug.shift_cols), second):
             grid = compute_grid(
                 rotate_points(self.points(k, idx), yaw), self.spec, config=self.grid_config
             )
-            x = shift_grid(normalise_layers(grid), aug.shift_rows, aug.shift_cols)
+            x = shift_grid(normalise_layers(grid), rows, cols)
             if crop_origin is not None:
                 r0, c0 = crop_origin
                 x = np.ascontiguousarray(x[:, r0 : r0 + self.crop_cells, c0 : c0 + self.crop_cells])

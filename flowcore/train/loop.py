@@ -122,7 +122,9 @@ def _train(
         start = int(ckpt.extra["step"])
     else:
         if resume and info.is_main:
-            print(f"flowviz train: no checkpoint in {out_dir}, starting from step 0", file=sys.stderr)
+            print(
+                f"flowviz train: no checkpoint in {out_dir}, starting from step 0", file=sys.stderr
+            )
         if config.run.init_checkpoint is not None:
             # every rank loads the same file, so DDP starts from identical weights
             init = load_checkpoint(config.run.init_checkpoint, expect_model=config.model)

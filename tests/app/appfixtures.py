@@ -113,3 +113,38 @@ def make_state(
         origin=origin,
         opener=lambda seq, root: StreetSequence(n, name=seq),
     )
+
+
+class ImagesOnly(Sequence):
+    """A sequence with camera images but no camera ground truth (as KITTI): twin frames
+    through a wrapper that hides ``camera_gt``."""
+
+    def __init__(self, twin: Sequence):
+        self.name = twin.name
+        self._twin = twin
+        self.calib = twin.calib
+
+    def __len__(self) -> int:
+        return len(self._twin)
+
+    def frame(self, index: int) -> Frame:
+        return self._twin.frame(index)
+
+    def poses(self) -> np.ndarray:
+        return self._twin.poses()
+
+
+def make_twin_state(*, with_truth: bool = True) -> AppState:
+    """The app on twin 09 (camera images at scale 0.5) with the small untrained pipeline;
+    ``with_truth=False`` serves its images without camera ground truth."""
+    from flowcore.sim.twin import open_twin
+
+    twin = open_twin("09")
+    seq = twin if with_truth else ImagesOnly(twin)
+    config = ServeConfig(seq="09", cache=CacheLimits(max_entries=8, max_mb=256.0))
+    return build_state(
+        config,
+        pipeline=small_pipeline(),
+        origin=ModelOrigin(None, untrained=True),
+        opener=lambda s, root: seq,
+    )

@@ -188,3 +188,60 @@ def test_page_and_viewer_in_chromium(live):
     assert any("webgl support: true" in m.lower() for m in webgl), logs  # viser reports its context
     errors = [m for m in logs if "pageerror" in m]
     assert not errors, errors
+
+
+@pytest.fixture
+def live_twin():
+    from appfixtures import make_twin_state
+
+    from app.server import AppServer
+
+    state = make_twin_state()
+    config = dataclasses.replace(state.config, port=free_port(), viser_port=free_port())
+    server = AppServer(state, config)
+    server.start()
+    yield server
+    server.stop()
+
+
+def test_camera_row_in_chromium(live_twin):
+    """Twin 09's camera views beside the grid views: loaded, switched to gt flow, following
+    the frame."""
+    from playwright.sync_api import sync_playwright
+
+    page_url, _ = live_twin.urls
+    camera = ["image", "optical_flow", "reference_mask", "motion_mask"]
+    loaded = """(names) => names.every((n) => { const i = document.getElementById('camera-' + n);
+        return i && i.complete && i.naturalWidth === 621 && i.naturalHeight === 188; })"""
+    logs: list[str] = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 1600, "height": 1250})
+            page.on("pageerror", lambda e: logs.append(f"page pageerror: {e}"))
+            page.goto(page_url)
+            page.wait_for_function(loaded, arg=camera, timeout=120_000)
+            assert not page.locator("#camera-section").is_hidden()
+            assert page.locator("#camera-flow option").all_inner_texts() == ["dis", "gt"]
+            src = page.get_attribute("#camera-optical_flow", "src")
+            assert "/camera/optical_flow.png?flow=dis" in src
+            dis = image_bytes(page, "#camera-optical_flow")
+            page.select_option("#camera-flow", "gt")
+            page.wait_for_function(
+                "document.getElementById('camera-optical_flow').src.includes('flow=gt')"
+            )
+            page.wait_for_function(loaded, arg=camera, timeout=120_000)
+            assert image_bytes(page, "#camera-optical_flow") != dis
+            frame = live_twin.state.current.frame
+            page.click("#next")
+            page.wait_for_function(
+                f"document.getElementById('camera-image').src.includes('/frames/{frame + 1}/')",
+                timeout=60_000,
+            )
+            page.wait_for_function(loaded, arg=camera, timeout=120_000)
+            page.locator("#camera-section").screenshot(
+                path=str(SCREENSHOTS / "twin09-camera-row.png")
+            )
+        finally:
+            browser.close()
+    assert not logs, logs

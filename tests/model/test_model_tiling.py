@@ -6,7 +6,9 @@ import torch
 from flowcore.model.tiling import blend_ramp, tile_starts, tiled_flow
 
 
-@pytest.mark.parametrize("size,tile,overlap", [(400, 144, 16), (400, 128, 32), (130, 64, 8), (64, 64, 16)])
+@pytest.mark.parametrize(
+    "size,tile,overlap", [(400, 144, 16), (400, 128, 32), (130, 64, 8), (64, 64, 16)]
+)
 def test_tiles_cover_the_axis_and_end_flush(size, tile, overlap):
     starts = tile_starts(size, tile, overlap)
     assert starts[0] == 0 and starts[-1] + tile == max(size, tile)
@@ -14,7 +16,7 @@ def test_tiles_cover_the_axis_and_end_flush(size, tile, overlap):
     for s in starts:
         covered[s : s + tile] = True
     assert covered.all()
-    assert all(b - a <= tile - overlap for a, b in zip(starts, starts[1:]))
+    assert all(b - a <= tile - overlap for a, b in zip(starts, starts[1:], strict=False))
 
 
 def test_400_cells_in_144_tiles_is_three_per_axis():

@@ -59,22 +59,37 @@ def test_init_checkpoint_for_another_model_is_refused(tmp_path, config):
 
 def test_cli_init_refuses_a_missing_file(tmp_path):
     r = subprocess.run(
-        [sys.executable, "-m", "flowcore.cli", "train", "--config", str(TINY), "--out",
-         str(tmp_path / "r"), "--init", str(tmp_path / "nope.pt")],
-        capture_output=True, text=True,
+        [
+            sys.executable,
+            "-m",
+            "flowcore.cli",
+            "train",
+            "--config",
+            str(TINY),
+            "--out",
+            str(tmp_path / "r"),
+            "--init",
+            str(tmp_path / "nope.pt"),
+        ],
+        capture_output=True,
+        text=True,
     )
     assert r.returncode != 0 and "nope.pt" in r.stderr and "does not exist" in r.stderr
 
 
 def test_relative_rotation_turns_only_the_second_scan():
     rng = np.random.default_rng(0)
-    cfg = AugmentConfig(enabled=True, rotation_deg=0.0, translation_m=0.0, relative_rotation_deg=2.0)
+    cfg = AugmentConfig(
+        enabled=True, rotation_deg=0.0, translation_m=0.0, relative_rotation_deg=2.0
+    )
     draws = [sample_augmentation(rng, cfg, cell_m=0.15) for _ in range(200)]
     rel = np.degrees([d.relative_yaw_rad for d in draws])
     assert all(d.yaw_rad == 0 for d in draws) and np.abs(rel).max() <= 2.0 and rel.std() > 0.8
     # off: the same draws as a config without the field
     a = sample_augmentation(np.random.default_rng(5), AugmentConfig(), cell_m=0.15)
-    b = sample_augmentation(np.random.default_rng(5), AugmentConfig(relative_rotation_deg=0.0), cell_m=0.15)
+    b = sample_augmentation(
+        np.random.default_rng(5), AugmentConfig(relative_rotation_deg=0.0), cell_m=0.15
+    )
     assert a == b and a.relative_yaw_rad == 0.0
     with pytest.raises(ValueError, match="relative_rotation_deg"):
         AugmentConfig(relative_rotation_deg=-1.0)

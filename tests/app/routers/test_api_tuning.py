@@ -135,7 +135,7 @@ def test_extract_with_dis_flow_and_its_mask(client):
 @pytest.mark.parametrize(
     ("body", "status", "text"),
     [
-        ({"frame": 1, "modality": "camera"}, 422, "not built yet"),
+        ({"frame": 1, "modality": "camera"}, 404, "no camera images"),  # a lidar-only street
         ({"frame": 1, "flow": "gt"}, 422, "no ground truth"),
         ({"frame": 0}, 409, "no previous frame"),
         ({"frame": 99}, 404, "out of range"),

@@ -1,0 +1,78 @@
+"""The viewer's Camera tab on twin 09: off by default, then the current frame's camera views."""
+
+from __future__ import annotations
+
+import socket
+
+import numpy as np
+import pytest
+import viser
+from appfixtures import make_twin_state
+
+from app.viewer.camera_panel import CAMERA_THUMB_WIDTH
+from app.viewer.viewer import Viewer
+
+
+def _viewer_on(state) -> tuple[Viewer, viser.ViserServer]:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+    return Viewer(state, server, start_thread=False), server
+
+
+@pytest.fixture(scope="module")
+def twin_viewer():
+    state = make_twin_state()
+    viewer, server = _viewer_on(state)
+    yield viewer, state
+    viewer.close()
+    server.stop()
+    state.close()
+
+
+def test_camera_tab_is_off_until_ticked(twin_viewer):
+    viewer, state = twin_viewer
+    state.set_current(frame=3)
+    viewer.apply({"current", "scene"})
+    panel = viewer.gui.camera
+    assert not any(h.visible for h in panel.images.values())
+    assert state.camera._cache.stats().entries == 0  # nothing computed while off
+
+
+def test_camera_tab_shows_the_current_pair(twin_viewer):
+    viewer, state = twin_viewer
+    panel = viewer.gui.camera
+    state.set_current(frame=3)
+    panel.enabled.value = True
+    viewer.apply({"current", "scene"})
+    assert all(h.visible for h in panel.images.values())
+    assert "pair (2, 3)" in panel.info.content
+    thumb = panel.images["image"].image
+    assert thumb.shape == (round(188 * CAMERA_THUMB_WIDTH / 621), CAMERA_THUMB_WIDTH, 3)
+    flow_dis = panel.images["optical_flow"].image
+    panel.flow.value = "gt"
+    viewer.apply({"scene"})
+    assert "flow **gt**" in panel.info.content
+    assert not np.array_equal(panel.images["optical_flow"].image, flow_dis)
+
+
+def test_camera_tab_says_why_at_frame_0(twin_viewer):
+    viewer, state = twin_viewer
+    viewer.gui.camera.enabled.value = True
+    state.set_current(frame=0)
+    viewer.apply({"current", "scene"})
+    assert "no previous frame" in viewer.gui.camera.info.content
+    assert not any(h.visible for h in viewer.gui.camera.images.values())
+
+
+def test_street_without_camera_says_so(state):
+    viewer, server = _viewer_on(state)
+    try:
+        viewer.gui.camera.enabled.value = True
+        state.set_current(frame=2)
+        viewer.apply({"current", "scene"})
+        assert "no camera images" in viewer.gui.camera.info.content
+    finally:
+        viewer.close()
+        server.stop()
