@@ -121,7 +121,7 @@ class FlowPipeline:
         """Load ``path``, or the shipped default checkpoint when None (no download).
 
         A checkpoint trained on windows (``crop_cells`` recorded in it) runs on tiles of
-        that size plus 16 cells unless ``tile_cells`` is passed (None = whole grid).
+        :func:`default_tile_cells` unless ``tile_cells`` is passed (None = whole grid).
         """
         from flowcore.train.checkpoint import load_model
         from flowcore.train.default import default_checkpoint_path
@@ -134,8 +134,7 @@ class FlowPipeline:
 
             kwargs["loss_config"] = from_dict(LossConfig, extra["loss_config"])
         if "tile_cells" not in kwargs:
-            crop = extra.get("crop_cells")
-            kwargs["tile_cells"] = None if crop is None else int(crop) + 16
+            kwargs["tile_cells"] = default_tile_cells(extra.get("crop_cells"), model.total_stride)
         return cls(model=model, model_config=ckpt.model_config, checkpoint_path=path, **kwargs)
 
     @classmethod
@@ -267,6 +266,17 @@ class FlowPipeline:
             gt_moving_mask=gt_moving,
             gt_valid=gt_valid,
         )
+
+
+def default_tile_cells(crop_cells: int | None, total_stride: int) -> int | None:
+    """Tile size for a network trained on ``crop_cells`` windows: the window plus 16 cells,
+    rounded up to the network's total stride (it pads every input to that multiple, so a
+    160-cell tile costs what a 145-cell one would; measured on the shipped checkpoint,
+    160-cell tiles were no less accurate than 144-cell ones and not slower, docs/model.md).
+    None (a network trained on whole grids) stays None."""
+    if crop_cells is None:
+        return None
+    return -(-(int(crop_cells) + 16) // total_stride) * total_stride
 
 
 def _ms(t0: float) -> float:

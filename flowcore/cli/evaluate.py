@@ -53,7 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         help="run the network on overlapping tiles of N cells (0: the whole grid in one pass); "
-        "default: the checkpoint's training window + 16",
+        "default: the checkpoint's training window + 16, rounded up to the network's stride",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 

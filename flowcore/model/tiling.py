@@ -5,12 +5,13 @@ A network trained on ``crop_cells`` x ``crop_cells`` windows never saw a cell mo
 larger than that, so on the whole 400 x 400 grid its deep features are out of distribution.
 Measured with the shipped checkpoint (128-cell windows) on twin 09, frames 0-300 every
 third: static EPE 0.96 m on the whole grid in one pass, 0.12 m on 144-cell tiles overlapping
-by 16 (docs/results.md). Tiles are blended with weights that ramp linearly over the
+by at least 16 (docs/model.md). Tiles are blended with weights that ramp linearly over the
 overlap, so the seams are continuous.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import torch
@@ -20,14 +21,20 @@ TileFlowFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
 def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
-    """First index of each tile along an axis of ``size`` cells: tiles of ``tile`` cells
-    at a stride of ``tile - overlap``, the last one flush with the end."""
+    """First index of each tile along an axis of ``size`` cells: the fewest tiles of
+    ``tile`` cells that overlap by at least ``overlap``, spread evenly, the first at 0 and
+    the last flush with the end (400 cells, tile 160, overlap 16: 0, 120, 240)."""
     if tile < 1 or not 0 <= overlap < tile:
         raise ValueError(f"need tile >= 1 and 0 <= overlap < tile, got {tile}, {overlap}")
     if size <= tile:
         return [0]
-    starts = list(range(0, size - tile, tile - overlap))
-    return sorted({*starts, size - tile})
+    n = 1 + math.ceil((size - tile) / (tile - overlap))
+    return sorted({round(k * (size - tile) / (n - 1)) for k in range(n)})
+
+
+def axis_overlap(starts: list[int], tile: int) -> int:
+    """The smallest overlap between neighbouring tiles (0 for a single tile)."""
+    return min((tile - (b - a) for a, b in zip(starts, starts[1:], strict=False)), default=0)
 
 
 def blend_ramp(tile: int, overlap: int, *, dtype=torch.float32) -> torch.Tensor:
@@ -64,11 +71,12 @@ def tiled_flow(
     overlap = min(overlap, th - 1, tw - 1)
     rows, cols = tile_starts(h, th, overlap), tile_starts(w, tw, overlap)
     origins = [(r, c) for r in rows for c in cols]
+    ramp_r, ramp_c = blend_ramp(th, axis_overlap(rows, th)), blend_ramp(tw, axis_overlap(cols, tw))
     t1 = [x1[..., r : r + th, c : c + tw] for r, c in origins]
     t2 = [x2[..., r : r + th, c : c + tw] for r, c in origins]
     flows = flow_fn(torch.cat(t1 + t2), torch.cat(t2 + t1))  # (2 * n * B, 2, th, tw)
     n = len(origins)
-    wt = (blend_ramp(th, overlap)[:, None] * blend_ramp(tw, overlap)[None, :]).to(flows)
+    wt = (ramp_r[:, None] * ramp_c[None, :]).to(flows)
     out = flows.new_zeros(2 * b, 2, h, w)
     wsum = flows.new_zeros(1, 1, h, w)
     for k, (r, c) in enumerate(origins):

@@ -76,3 +76,18 @@ def test_a_grid_no_larger_than_a_tile_is_one_pass():
     x1, x2 = torch.rand(1, 3, 64, 64), torch.rand(1, 3, 64, 64)
     tiled_flow(fn, x1, x2, tile=64)
     assert calls == [torch.Size([2, 3, 64, 64])]
+
+
+def test_tiles_are_spread_evenly_with_at_least_the_overlap():
+    from flowcore.model.tiling import axis_overlap
+
+    starts = tile_starts(400, 160, 16)
+    assert starts == [0, 120, 240] and axis_overlap(starts, 160) == 40
+    assert axis_overlap([0], 160) == 0
+
+
+def test_default_tile_is_the_window_plus_16_rounded_to_the_stride():
+    from flowcore.pipeline import default_tile_cells
+
+    assert default_tile_cells(128, 32) == 160
+    assert default_tile_cells(None, 32) is None

@@ -112,7 +112,7 @@ def test_checkpoint_trained_on_windows_infers_on_tiles(tmp_path, config):
     src = PairSource(cfg.data, cfg.grid, augment=cfg.augment, sequences=[ToySequence(6)])
     run = train(cfg, tmp_path, steps=1, progress=False, source=src)
     pipe = FlowPipeline.from_checkpoint(run.final_checkpoint)
-    assert pipe.tile_cells == 48 + 16
+    assert pipe.tile_cells == 64  # 48 + 16, a multiple of the stride 32
     whole = FlowPipeline.from_checkpoint(run.final_checkpoint, tile_cells=None)
     x1, x2 = torch.rand(1, 5, 128, 128), torch.rand(1, 5, 128, 128)
     fw_t, _ = pipe.infer(x1, x2)

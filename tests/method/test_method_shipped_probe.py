@@ -1,0 +1,51 @@
+"""What the shipped checkpoint has and has not learned, probed with exact grid shifts.
+
+A grid map of twin 09 and the same map shifted by whole cells: the true flow is that shift
+everywhere the map is occupied. The shipped network follows a shift along the rows (the
+direction of travel in every training pair of its recipe) and does not follow a shift
+across them; the second test documents that (docs/results.md, "What the network has not
+learned") and fails loudly once a checkpoint that does is shipped.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from flowcore.grid import compute_grid, normalise_layers
+from flowcore.grid.spec import GridSpec
+from flowcore.pipeline import FlowPipeline
+
+SPEC = GridSpec(extent_m=19.2, cell_m=0.15)  # one training window (128 cells)
+
+
+@pytest.fixture(scope="module")
+def probe():
+    from flowcore.sim.twin import open_twin
+
+    torch.manual_seed(0)
+    pipe = FlowPipeline.from_checkpoint(None, spec=SPEC)
+    frame = open_twin("09").frame(20)
+    x1 = torch.from_numpy(normalise_layers(compute_grid(frame.points_lidar, SPEC)))[None]
+    occ = (x1[0, 0] > 0).numpy()
+    inner = np.zeros_like(occ)
+    inner[32:96, 32:96] = True  # away from the wrapped edges of the roll
+
+    def mean_flow(rows: int, cols: int) -> np.ndarray:
+        x2 = torch.roll(x1, shifts=(rows, cols), dims=(-2, -1))
+        fw, _ = pipe.infer(x1, x2)
+        return fw[0].numpy()[:, occ & inner].mean(axis=1)  # (d_col, d_row) in cells
+
+    return mean_flow
+
+
+def test_follows_a_shift_along_the_rows(probe):
+    d_col, d_row = probe(5, 0)
+    assert abs(d_row - 5.0) < 1.0 and abs(d_col) < 0.5
+
+
+@pytest.mark.xfail(strict=True, reason="the shipped network never learned flow across the rows")
+def test_follows_a_shift_across_the_rows(probe):
+    d_col, d_row = probe(0, 5)
+    assert abs(d_col - 5.0) < 1.0 and abs(d_row) < 0.5
