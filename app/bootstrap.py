@@ -8,12 +8,14 @@ still starts and every view still renders.
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 
 from app.catalogue import Catalogue, Opener, default_opener, normalise_seq_id
 from app.config import ServeConfig
 from app.model_store import ModelOrigin, ModelStore
 from app.state import AppState
 from flowcore.errors import FlowvizError
+from flowcore.model.precision import resolve_precision
 from flowcore.pipeline import FlowPipeline
 
 
@@ -41,6 +43,7 @@ def build_state(
     """The state for ``config``; pass ``pipeline`` (and ``opener``) to serve something else (tests)."""
     if pipeline is None:
         pipeline, origin = load_pipeline(config)
+        pipeline = replace(pipeline, bf16_autocast=resolve_precision(config.precision))
     origin = origin or ModelOrigin(
         pipeline.checkpoint_path, untrained=pipeline.checkpoint_path is None
     )

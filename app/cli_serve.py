@@ -33,6 +33,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--port", type=_port, default=8000, help="REST API and dashboard port")
     p.add_argument("--viser-port", type=_port, default=8080, help="3D viewer port")
+    p.add_argument(
+        "--precision",
+        choices=("auto", "fp32", "bf16"),
+        default="auto",
+        help="network inference precision (auto: bf16 autocast where the CPU has bf16 units)",
+    )
 
 
 def _port(text: str) -> int:
@@ -65,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
         host=args.host,
         port=args.port,
         viser_port=args.viser_port,
+        precision=args.precision,
     )
     if not config.is_loopback:
         print(

@@ -55,6 +55,9 @@ class ServeConfig:
     max_trajectory_compute: int = 16
     save_dir: Path | None = None
     long_poll_max_s: float = 30.0
+    precision: str = (
+        "auto"  # network inference: auto (bf16 where the CPU has bf16 units) | fp32 | bf16
+    )
 
     @property
     def is_loopback(self) -> bool:

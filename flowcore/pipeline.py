@@ -115,6 +115,9 @@ class FlowPipeline:
     # checkpoint, see flowcore.model.tiling); None = the whole grid in one pass.
     tile_cells: int | None = None
     tile_overlap_cells: int = 16
+    # Run the network under bfloat16 autocast (flowcore.model.precision; the app turns it
+    # on where the CPU has bf16 units). Flows come back float32 either way.
+    bf16_autocast: bool = False
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, **kwargs) -> FlowPipeline:
@@ -163,7 +166,9 @@ class FlowPipeline:
         """Full-resolution forward and backward flow (B, 2, H, W) in cells."""
 
         def flow_fn(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-            return upsample_flow(self.model(a, b)[0], a.shape[-2:])
+            with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16_autocast):
+                flows = self.model(a, b)
+            return upsample_flow(flows[0].float(), a.shape[-2:])
 
         if self.tile_cells is None:
             b = x1.shape[0]
