@@ -79,6 +79,31 @@ def test_cli_arguments_follow_the_contract():
     )
     with pytest.raises(SystemExit):
         p.parse_args(["--port", "70000"])
+    assert p.parse_args([]).precision == "auto"
+    assert p.parse_args(["--precision", "fp32"]).precision == "fp32"
+    with pytest.raises(SystemExit):
+        p.parse_args(["--precision", "fp16"])
+
+
+def test_serve_precision_reaches_the_pipeline(monkeypatch):
+    """--precision fp32 / bf16 sets the served pipeline's autocast; auto follows the CPU."""
+    from appfixtures import StreetSequence, small_pipeline
+
+    import app.bootstrap as bootstrap
+    from app.config import ServeConfig
+    from app.model_store import ModelOrigin
+    from flowcore.model.precision import cpu_has_fast_bf16
+
+    monkeypatch.setattr(
+        bootstrap,
+        "load_pipeline",
+        lambda config: (small_pipeline(), ModelOrigin(None, untrained=True)),
+    )
+    for precision, want in (("fp32", False), ("bf16", True), ("auto", cpu_has_fast_bf16())):
+        state = bootstrap.build_state(
+            ServeConfig(precision=precision), opener=lambda seq, root: StreetSequence(3, name=seq)
+        )
+        assert state.pipeline().bf16_autocast is want, precision
 
 
 def test_cli_refuses_bad_ids_and_port_clashes(capsys):
