@@ -46,6 +46,21 @@ def blend_ramp(tile: int, overlap: int, *, dtype=torch.float32) -> torch.Tensor:
     return torch.clamp(torch.minimum(i + 0.5, tile - i - 0.5) / overlap, max=1.0)
 
 
+def tile_origins(h: int, w: int, tile: int, overlap: int) -> list[tuple[int, int]]:
+    """(row, col) of every tile of an (h, w) grid, row-major; tiles are min(tile, h) x
+    min(tile, w) cells (the layout :func:`tiled_flow` uses)."""
+    th, tw = min(tile, h), min(tile, w)
+    overlap = min(overlap, th - 1, tw - 1)
+    return [(r, c) for r in tile_starts(h, th, overlap) for c in tile_starts(w, tw, overlap)]
+
+
+def split_tiles(x: torch.Tensor, tile: int, overlap: int = 16) -> torch.Tensor:
+    """(B, C, H, W) -> (n * B, C, th, tw): the tiles of :func:`tile_origins`, tile-major."""
+    h, w = x.shape[-2:]
+    th, tw = min(tile, h), min(tile, w)
+    return torch.cat([x[..., r : r + th, c : c + tw] for r, c in tile_origins(h, w, tile, overlap)])
+
+
 def tiled_flow(
     flow_fn: TileFlowFn,
     x1: torch.Tensor,
@@ -70,11 +85,10 @@ def tiled_flow(
     th, tw = min(tile, h), min(tile, w)
     overlap = min(overlap, th - 1, tw - 1)
     rows, cols = tile_starts(h, th, overlap), tile_starts(w, tw, overlap)
-    origins = [(r, c) for r in rows for c in cols]
+    origins = tile_origins(h, w, tile, overlap)
     ramp_r, ramp_c = blend_ramp(th, axis_overlap(rows, th)), blend_ramp(tw, axis_overlap(cols, tw))
-    t1 = [x1[..., r : r + th, c : c + tw] for r, c in origins]
-    t2 = [x2[..., r : r + th, c : c + tw] for r, c in origins]
-    flows = flow_fn(torch.cat(t1 + t2), torch.cat(t2 + t1))  # (2 * n * B, 2, th, tw)
+    t1, t2 = split_tiles(x1, tile, overlap), split_tiles(x2, tile, overlap)
+    flows = flow_fn(torch.cat([t1, t2]), torch.cat([t2, t1]))  # (2 * n * B, 2, th, tw)
     n = len(origins)
     wt = (ramp_r[:, None] * ramp_c[None, :]).to(flows)
     out = flows.new_zeros(2 * b, 2, h, w)

@@ -16,7 +16,9 @@ from dataclasses import dataclass, field
 import torch
 
 from flowcore.frame import Frame
+from flowcore.grid.spec import GridSpec
 from flowcore.losses import LossConfig, compute_losses
+from flowcore.model.tiling import split_tiles
 from flowcore.train.blur import blur_layers
 
 
@@ -53,14 +55,23 @@ def finetune_pair(
 ) -> FinetuneReport:
     """Run ``steps`` optimiser steps of ``model`` on the pair (both directions, batch 1).
 
-    ``pipeline`` (a :class:`flowcore.pipeline.FlowPipeline`) supplies the gridding and the
-    grid spec so that the pair is seen exactly as inference sees it.
+    ``pipeline`` (a :class:`flowcore.pipeline.FlowPipeline`) supplies the gridding, the
+    grid spec and the tiles, so that the pair is seen exactly as inference sees it: with
+    ``pipeline.tile_cells`` set, the loss is over the batch of tiles (each with its own
+    rigid fit, as in training on windows). The reported terms are then those of the tiles.
     """
     if steps < 1:
         raise ValueError(f"steps must be >= 1, got {steps}")
     x1, occ1 = pipeline.tensors(pipeline.grids(frame_1))
     x2, occ2 = pipeline.tensors(pipeline.grids(frame_2))
     x1, x2 = blur_layers(x1, sigma_cells), blur_layers(x2, sigma_cells)
+    spec = pipeline.spec
+    tile = pipeline.tile_cells
+    if tile is not None and max(x1.shape[-2:]) > tile:
+        # the network runs on tiles at inference: train it on the same tiles, one batch
+        ov = pipeline.tile_overlap_cells
+        x1, x2, occ1, occ2 = (split_tiles(t, tile, ov) for t in (x1, x2, occ1, occ2))
+        spec = GridSpec(extent_m=x1.shape[-1] * spec.cell_m, cell_m=spec.cell_m)
 
     def loss():
         fw = model(x1, x2)
@@ -73,7 +84,7 @@ def finetune_pair(
             occupancy_1=occ1,
             occupancy_2=occ2,
             config=loss_config,
-            spec=pipeline.spec,
+            spec=spec,
         )
 
     was_training = model.training
