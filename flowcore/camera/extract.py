@@ -31,7 +31,6 @@ is still the set of pixels one rigid motion explains.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +39,7 @@ from scipy import ndimage
 from flowcore.camera.fundamental import dense_epipolar_error
 from flowcore.camera.odometry import EssentialFit, five_point_motion, rotation_error_deg
 from flowcore.errors import DegenerateInputError
+from flowcore.extract.recursive import LevelSequence
 
 _EIGHT = np.ones((3, 3), bool)
 # inlier threshold per flow source (px, images at the twin's scale 0.5): the ground-truth
@@ -134,7 +134,7 @@ class CameraExtractionLevel:
 
 
 @dataclass(frozen=True, eq=False)
-class CameraExtraction(Sequence):
+class CameraExtraction(LevelSequence):
     """The levels (a sequence, as :class:`flowcore.extract.Extraction`; the same
     attribute names, so :func:`flowcore.extract.levels_to_rgb` draws it).
 
@@ -157,26 +157,6 @@ class CameraExtraction(Sequence):
     shape: tuple[int, int]
     weighted: np.ndarray
     config: CameraExtractConfig = field(default_factory=CameraExtractConfig)
-
-    def __len__(self) -> int:
-        return len(self.levels)
-
-    def __getitem__(self, i):  # type: ignore[override]
-        return self.levels[i]
-
-    def __iter__(self) -> Iterator[CameraExtractionLevel]:
-        return iter(self.levels)
-
-    @property
-    def stopped_early(self) -> bool:
-        return self.stop_reason is not None
-
-    def level_map(self) -> np.ndarray:
-        """(H, W) int16: the level index of each pixel, -1 in none."""
-        out = np.full(self.shape, -1, np.int16)
-        for lvl in self.levels:
-            out[lvl.mask] = lvl.index
-        return out
 
 
 def _fit(

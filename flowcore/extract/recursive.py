@@ -85,8 +85,34 @@ class ExtractionLevel:
         return np.linalg.inv(ego.T_2_from_1) @ self.T_2_from_1
 
 
+class LevelSequence(Sequence):
+    """What an extraction's levels offer, for grid and camera extractions alike: the
+    subclass (a frozen dataclass) has ``levels`` (each with ``index`` and an (H, W) bool
+    ``mask``), ``stop_reason`` and ``shape``."""
+
+    def __len__(self) -> int:
+        return len(self.levels)
+
+    def __getitem__(self, i):  # type: ignore[override]
+        return self.levels[i]
+
+    def __iter__(self) -> Iterator:
+        return iter(self.levels)
+
+    @property
+    def stopped_early(self) -> bool:
+        return self.stop_reason is not None
+
+    def level_map(self) -> np.ndarray:
+        """(H, W) int16: the level index of each cell (pixel), -1 in none."""
+        out = np.full(self.shape, -1, np.int16)
+        for lvl in self.levels:
+            out[lvl.mask] = lvl.index
+        return out
+
+
 @dataclass(frozen=True, eq=False)
-class Extraction(Sequence):
+class Extraction(LevelSequence):
     """The levels (a sequence: ``len``, indexing and iteration give the levels).
 
     Attributes:
@@ -108,26 +134,6 @@ class Extraction(Sequence):
     shape: tuple[int, int]
     weighted: np.ndarray
     config: ExtractConfig = field(default_factory=ExtractConfig)
-
-    def __len__(self) -> int:
-        return len(self.levels)
-
-    def __getitem__(self, i):  # type: ignore[override]
-        return self.levels[i]
-
-    def __iter__(self) -> Iterator[ExtractionLevel]:
-        return iter(self.levels)
-
-    @property
-    def stopped_early(self) -> bool:
-        return self.stop_reason is not None
-
-    def level_map(self) -> np.ndarray:
-        """(H, W) int16: the level index of each cell, -1 in none."""
-        out = np.full(self.shape, -1, np.int16)
-        for lvl in self.levels:
-            out[lvl.mask] = lvl.index
-        return out
 
 
 def _check_inputs(flow_cells: np.ndarray, weights: np.ndarray, spec: GridSpec, depth: int):

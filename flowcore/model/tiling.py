@@ -57,8 +57,11 @@ def tile_origins(h: int, w: int, tile: int, overlap: int) -> list[tuple[int, int
 def split_tiles(x: torch.Tensor, tile: int, overlap: int = 16) -> torch.Tensor:
     """(B, C, H, W) -> (n * B, C, th, tw): the tiles of :func:`tile_origins`, tile-major."""
     h, w = x.shape[-2:]
-    th, tw = min(tile, h), min(tile, w)
-    return torch.cat([x[..., r : r + th, c : c + tw] for r, c in tile_origins(h, w, tile, overlap)])
+    return _cut(x, tile_origins(h, w, tile, overlap), min(tile, h), min(tile, w))
+
+
+def _cut(x: torch.Tensor, origins: list[tuple[int, int]], th: int, tw: int) -> torch.Tensor:
+    return torch.cat([x[..., r : r + th, c : c + tw] for r, c in origins])
 
 
 def tiled_flow(
@@ -85,9 +88,9 @@ def tiled_flow(
     th, tw = min(tile, h), min(tile, w)
     overlap = min(overlap, th - 1, tw - 1)
     rows, cols = tile_starts(h, th, overlap), tile_starts(w, tw, overlap)
-    origins = tile_origins(h, w, tile, overlap)
+    origins = [(r, c) for r in rows for c in cols]  # as tile_origins
     ramp_r, ramp_c = blend_ramp(th, axis_overlap(rows, th)), blend_ramp(tw, axis_overlap(cols, tw))
-    t1, t2 = split_tiles(x1, tile, overlap), split_tiles(x2, tile, overlap)
+    t1, t2 = _cut(x1, origins, th, tw), _cut(x2, origins, th, tw)
     flows = flow_fn(torch.cat([t1, t2]), torch.cat([t2, t1]))  # (2 * n * B, 2, th, tw)
     n = len(origins)
     wt = (ramp_r[:, None] * ramp_c[None, :]).to(flows)

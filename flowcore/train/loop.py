@@ -148,6 +148,8 @@ def _train(
     skipped = 0
     initial_sha = parameter_sha256(model)
     end = total if stop_after is None else min(total, start + stop_after)
+    # recorded in every checkpoint: the run's name and training window (inference tiles)
+    meta = {"name": config.name, "crop_cells": config.data.crop_cells}
     for step in range(start, end):
         t0 = time.perf_counter()
         frac = step / max(1, total)
@@ -209,8 +211,7 @@ def _train(
                     config.model,
                     optimizer=opt.state_dict(),
                     step=done,
-                    name=config.name,
-                    crop_cells=config.data.crop_cells,
+                    **meta,
                 )
             if config.run.keep_every is not None and done % config.run.keep_every == 0:
                 save_checkpoint(
@@ -218,8 +219,7 @@ def _train(
                     model,
                     config.model,
                     step=done,
-                    name=config.name,
-                    crop_cells=config.data.crop_cells,
+                    **meta,
                 )
             if bar is not None:
                 bar.update(1)
@@ -231,8 +231,7 @@ def _train(
             model,
             config.model,
             step=total,
-            name=config.name,
-            crop_cells=config.data.crop_cells,
+            **meta,
         )
         if bar is not None:
             bar.close()

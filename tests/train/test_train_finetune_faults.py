@@ -15,11 +15,20 @@ from flowcore.model.flownetc import init_weights
 from flowcore.pipeline import FlowPipeline
 
 
-def test_a_loss_spike_is_rolled_back_and_reported(monkeypatch):
+def _pipeline(**kwargs) -> FlowPipeline:
+    """A quarter-width id4 on a 128-cell grid with small non-zero flow heads."""
     pipe = FlowPipeline.untrained(
-        ModelConfig(width_mult=0.25, reduced_field=True), spec=GridSpec(extent_m=19.2), seed=0
+        ModelConfig(width_mult=0.25, reduced_field=True),
+        spec=GridSpec(extent_m=19.2),
+        seed=0,
+        **kwargs,
     )
     init_weights(pipe.model, leaky_slope=0.1, head_gain=0.1)
+    return pipe
+
+
+def test_a_loss_spike_is_rolled_back_and_reported(monkeypatch):
+    pipe = _pipeline()
     seq = ToySequence(3)
     original = core.compute_losses
     calls = {"n": 0}
@@ -49,13 +58,7 @@ def test_a_loss_spike_is_rolled_back_and_reported(monkeypatch):
 
 def test_a_tiled_pipeline_finetunes_on_its_tiles(monkeypatch):
     """With tiles, the loss sees the batch of tiles (as inference runs), on a tile spec."""
-    pipe = FlowPipeline.untrained(
-        ModelConfig(width_mult=0.25, reduced_field=True),
-        spec=GridSpec(extent_m=19.2),
-        seed=0,
-        tile_cells=64,
-    )
-    init_weights(pipe.model, leaky_slope=0.1, head_gain=0.1)
+    pipe = _pipeline(tile_cells=64)
     seq = ToySequence(3)
     original = core.compute_losses
     seen = []
