@@ -13,7 +13,8 @@ pixels (du, dv) at frame-1 pixels and ``weights`` (H, W) float32, the pixels to 
   border mask (x1 + f inside the image): DIS fills occlusions and the image border with
   smooth guesses that no motion explains.
 
-No network source: no camera frontend is trained (docs/camera_pipeline.md).
+- ``model``: the trained camera frontend (:mod:`flowcore.camera.network`; the shipped
+  ``camera.pt`` unless a network is passed), both directions; weights as for ``dis``.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from flowcore.frame import CameraGT
 from flowcore.losses.occlusion import occlusion_mask
 from flowcore.losses.warp import border_mask
 
-CAMERA_FLOW_SOURCES: tuple[str, ...] = ("gt", "dis")
+CAMERA_FLOW_SOURCES: tuple[str, ...] = ("gt", "dis", "model")
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,12 +67,26 @@ def dis_flow(image_1: np.ndarray, image_2: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(f.transpose(2, 0, 1)).astype(np.float32)
 
 
-def dis_camera_flow(image_1: np.ndarray, image_2: np.ndarray) -> CameraPairFlow:
-    """DIS in both directions and the consistency weights (module docstring)."""
-    fw, bw = dis_flow(image_1, image_2), dis_flow(image_2, image_1)
+def consistent_pair_flow(fw: np.ndarray, bw: np.ndarray, source: str) -> CameraPairFlow:
+    """A pair's flows (2, H, W) px both ways, weighted by UnFlow's forward-backward
+    consistency mask times the border mask (module docstring)."""
     tf, tb = torch.from_numpy(fw)[None], torch.from_numpy(bw)[None]
     w = (occlusion_mask(tf, tb) * border_mask(tf))[0, 0].numpy()
-    return CameraPairFlow(fw, w.astype(np.float32), "dis", flow_bw=bw)
+    return CameraPairFlow(fw, w.astype(np.float32), source, flow_bw=bw)
+
+
+def dis_camera_flow(image_1: np.ndarray, image_2: np.ndarray) -> CameraPairFlow:
+    """DIS in both directions and the consistency weights (module docstring)."""
+    return consistent_pair_flow(dis_flow(image_1, image_2), dis_flow(image_2, image_1), "dis")
+
+
+def model_camera_flow(image_1: np.ndarray, image_2: np.ndarray, network=None) -> CameraPairFlow:
+    """The camera frontend's flow both ways and the consistency weights; ``network`` a
+    :class:`flowcore.camera.network.CameraNetwork` (default: the shipped one)."""
+    from flowcore.camera.network import load_default_camera_network, network_flows
+
+    net = network if network is not None else load_default_camera_network()
+    return consistent_pair_flow(*network_flows(net, image_1, image_2), "model")
 
 
 def camera_pair_flow(
@@ -81,9 +96,11 @@ def camera_pair_flow(
     gt: CameraGT | None,
     *,
     pair: tuple[int, int] | None = None,
+    network=None,
 ) -> CameraPairFlow:
     """The flow of a pair from ``source``: "gt" takes ``gt`` (frame 1's camera ground
-    truth), "dis" the two (H, W, 3) uint8 images. ``pair`` (frame indices) names the
+    truth), "dis" and "model" the two (H, W, 3) uint8 images ("model": ``network``, or
+    the shipped camera network when None). ``pair`` (frame indices) names the
     frames in error messages.
 
     Raises:
@@ -95,8 +112,10 @@ def camera_pair_flow(
         if gt is None:
             raise FlowvizError(f"{where}gt flow needs camera ground truth, which only the twin has")
         return gt_camera_flow(gt)
-    if source == "dis":
+    if source in ("dis", "model"):
         if image_1 is None or image_2 is None:
-            raise FlowvizError(f"{where}no camera image (image_2) for the dis flow")
-        return dis_camera_flow(image_1, image_2)
+            raise FlowvizError(f"{where}no camera image (image_2) for the {source} flow")
+        if source == "dis":
+            return dis_camera_flow(image_1, image_2)
+        return model_camera_flow(image_1, image_2, network)
     raise FlowvizError(f"camera flow source {source!r}: choose {', '.join(CAMERA_FLOW_SOURCES)}")

@@ -30,6 +30,15 @@ pyramid level and direction, conventions of :mod:`flowcore.losses.objective`:
 
 Levels are weighted with UnFlow's pyramid weights (finest first) and the directions
 summed: total = sum_T w_T (T + w_mask_reg reg_T).
+
+Resolution of the coarse levels (``coarse_at_level_resolution``): by default every level's
+census and forward-backward terms run at full resolution on its up-sampled flow. With the
+option, levels after the finest run as UnFlow's implementation runs all of them: on the
+images area-down-sampled to the level's own size, on the flow in that level's pixels, with
+the occlusion thresholds unchanged (in that level's pixels). The finest level stays at
+full resolution; the motion term stays at full resolution on every level (F is in
+full-resolution pixels). Measured on a (4, 3, 128, 256) batch, one core: 3.3 s -> 1.2 s a
+training step; the option exists for CPU training (``flowcore.camera.train``).
 """
 
 from __future__ import annotations
@@ -83,6 +92,8 @@ class CameraLossConfig:
         census_radius: 3 = 7 x 7 (UnFlow).
         use_occlusion: mask the census and fb terms with the forward-backward mask.
         occ_alpha1, occ_alpha2: its thresholds (alpha2 in px^2 at full resolution).
+        coarse_at_level_resolution: levels after the finest at their own resolution
+            (module docstring).
     """
 
     w_census: float = 1.0
@@ -95,6 +106,7 @@ class CameraLossConfig:
     use_occlusion: bool = True
     occ_alpha1: float = OCC_ALPHA1
     occ_alpha2: float = OCC_ALPHA2
+    coarse_at_level_resolution: bool = False
 
     def __post_init__(self) -> None:
         for name in ("w_census", "w_fb", "w_smooth", "w_motion", "w_mask_reg"):
@@ -171,6 +183,19 @@ def _direction(img_a, img_b, flow_ab, full_ab, full_ba, config, motion):
     return v, {"occlusion": m_data, "border": border}
 
 
+def _level_directions(image_1, image_2, fw, bw, config):
+    """Both directions of a coarse level at its own resolution (module docstring)."""
+    H, W = image_1.shape[-2:]
+    h, w = fw.shape[-2:]
+    img_1 = torch.nn.functional.interpolate(image_1, size=(h, w), mode="area")
+    img_2 = torch.nn.functional.interpolate(image_2, size=(h, w), mode="area")
+    stride = fw.new_tensor([W / w, H / h]).view(1, 2, 1, 1)
+    fw_px, bw_px = fw / stride, bw / stride
+    d_fw = _direction(img_1, img_2, fw_px, fw_px, bw_px, config, None)
+    d_bw = _direction(img_2, img_1, bw_px, bw_px, fw_px, config, None)
+    return d_fw, d_bw
+
+
 def _check(img1, img2, flows_fw, flows_bw) -> None:
     if img1.ndim != 4 or img1.shape != img2.shape or img1.shape[1] != 3:
         raise ValueError(
@@ -230,8 +255,15 @@ def camera_frontend_loss(
         if motion is not None:
             m_fw = (motion.F_fw, motion.m_fw, motion.ref_fw)
             m_bw = (motion.F_bw, motion.m_bw, motion.ref_bw)
-        d_fw = _direction(image_1, image_2, fw, fw_full, bw_full, config, m_fw)
-        d_bw = _direction(image_2, image_1, bw, bw_full, fw_full, config, m_bw)
+        if level > 0 and config.coarse_at_level_resolution:
+            d_fw, d_bw = _level_directions(image_1, image_2, fw, bw, config)
+            if motion is not None:
+                for d, full, m in ((d_fw, fw_full, m_fw), (d_bw, bw_full, m_bw)):
+                    robust, reg = motion_consistency_term(full, *m)
+                    d[0]["motion"], d[0]["mask_reg_motion"] = robust.mean(), reg.mean()
+        else:
+            d_fw = _direction(image_1, image_2, fw, fw_full, bw_full, config, m_fw)
+            d_bw = _direction(image_2, image_1, bw, bw_full, fw_full, config, m_bw)
         for tag, (vals, _) in (("fw", d_fw), ("bw", d_bw)):
             for k, val in vals.items():
                 sums[f"{k}_{tag}"] = sums[f"{k}_{tag}"] + weight * val

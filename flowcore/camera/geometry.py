@@ -172,7 +172,9 @@ def epipolar_lines(F: Tensor, h: int, w: int) -> Tensor:
     x1 = pixel_grid(h, w, like=F)
     x1h = torch.cat([x1, torch.ones_like(x1[:, :1])], 1).flatten(2)  # (1, 3, h w)
     lines = (F @ x1h).view(F.shape[0], 3, h, w)
-    norm = lines[:, :2].square().sum(1, keepdim=True).sqrt().clamp_min(1e-12)
+    # clamp before the root: sqrt'(0) is infinite, and a line through the epipole (the
+    # pixel at the focus of expansion) would send NaN gradients into F
+    norm = lines[:, :2].square().sum(1, keepdim=True).clamp_min(1e-24).sqrt()
     return lines / norm
 
 

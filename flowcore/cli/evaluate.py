@@ -3,8 +3,9 @@
 
 ``--modality grid`` (the default): the grid rows of :mod:`flowcore.eval.runner` (model and,
 with ``--baselines``, zero / DIS / Farneback / GT flow / KISS-ICP). ``--modality camera``:
-the camera odometry rows of :mod:`flowcore.eval.camera_runner` (``camera_dis`` and, with
-``--baselines``, ``camera_gt_flow``; no ``model`` row, no camera network being trained),
+the camera odometry rows of :mod:`flowcore.eval.camera_runner` (``camera_model`` and
+``camera_model_fc`` of the shipped camera networks or a camera ``--checkpoint``,
+``camera_dis`` and, with ``--baselines``, ``camera_gt_flow``),
 scored in the same frame and with the same metrics; EPE in pixels there (``units``).
 """
 
@@ -61,11 +62,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from flowcore.sources import open_sequence
 
-    if args.modality == "camera" and args.checkpoint is not None:
-        raise FlowvizError(
-            f"--checkpoint {args.checkpoint}: --modality camera has no network to load "
-            "(no camera network is trained yet)"
-        )
+    if args.modality == "camera" and args.tile_cells is not None:
+        raise FlowvizError("--tile-cells is for grid maps; --modality camera runs whole images")
     seq = open_sequence(args.seq, args.data)
     frames = parse_frames(args.frames, len(seq))
     if args.modality == "camera":
@@ -96,8 +94,15 @@ def _report(args: argparse.Namespace, out: dict, frames: range, *, epe_unit: str
 def _run_camera(args: argparse.Namespace, seq, frames: range) -> int:
     from flowcore.eval.camera_runner import evaluate_camera
 
-    out = evaluate_camera(seq, frames=frames, baselines=args.baselines, progress=True)
-    out.update({"checkpoint": None, "note": None})
+    network = None
+    if args.checkpoint is not None:
+        from flowcore.camera.network import load_camera_checkpoint
+
+        network = load_camera_checkpoint(args.checkpoint)[0]
+    out = evaluate_camera(
+        seq, frames=frames, baselines=args.baselines, progress=True, network=network
+    )
+    out["note"] = None
     return _report(args, out, frames, epe_unit="px")
 
 

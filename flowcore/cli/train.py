@@ -5,6 +5,8 @@ Writes RUN_DIR/config.yaml (the config used), RUN_DIR/train_log.jsonl (one JSON 
 step: step, loss, each loss term), RUN_DIR/checkpoint.pt (latest, atomic) and
 RUN_DIR/final.pt. Under ``torchrun --nproc_per_node N`` it trains with DDP; rank 0 logs
 and saves. A config name without a path (``id3``) means the config shipped with the package.
+A config with ``modality: camera`` (``camera_cpu``) trains the camera networks instead
+(:mod:`flowcore.camera.train`: frontend, backend, joint stages; CPU only, no DDP).
 """
 
 from __future__ import annotations
@@ -54,7 +56,18 @@ def run(args: argparse.Namespace) -> int:
             cfg_path = shipped_config_path(args.config)
         except FileNotFoundError:
             raise FlowvizError(f"{args.config}: no such config file or shipped config") from None
-    config = load_train_config(cfg_path)
+    from flowcore.camera.train_config import is_camera_config
+    from flowcore.config_io import load_yaml
+
+    camera = is_camera_config(load_yaml(cfg_path))
+    if camera:
+        from flowcore.camera.train_config import load_camera_train_config
+
+        if args.device != "cpu":
+            raise FlowvizError("camera training runs on the CPU only (--device cpu)")
+        config = load_camera_train_config(cfg_path)
+    else:
+        config = load_train_config(cfg_path)
     if args.seed is not None:
         config = dataclasses.replace(config, run=dataclasses.replace(config.run, seed=args.seed))
     if args.init is not None:
@@ -70,15 +83,18 @@ def run(args: argparse.Namespace) -> int:
         raise FlowvizError(
             f"{args.out}: holds a run already; pass --resume to continue it or choose another --out"
         )
-    summary = train(
-        config,
-        args.out,
+    common = dict(
         steps=args.steps,
-        device=args.device,
         resume=args.resume,
         progress=not args.no_progress,
         stop_after=args.stop_after,
     )
+    if camera:
+        from flowcore.camera.train import train_camera
+
+        summary = train_camera(config, args.out, **common)
+    else:
+        summary = train(config, args.out, device=args.device, **common)
     if args.json:
         print(
             json.dumps(

@@ -3,12 +3,17 @@
 Per method and frame pair (i, i+1), i in [A, B-1), on the left colour camera (``image_2``):
 
 1. optical flow of the pair, flow_2_from_1 (2, H, W) in pixels at frame i's pixels:
-   ``camera_dis`` = OpenCV DIS (both directions, forward-backward consistency weights),
-   ``camera_gt_flow`` = the twin's ground-truth optical flow (the upper bound; twin only).
-   There is no trained camera network, hence no ``model`` row (a ``notes`` entry says so);
+   ``camera_model`` / ``camera_model_fc`` = the trained camera frontend (the shipped
+   ``camera.pt`` or ``network``; both directions, forward-backward consistency weights),
+   ``camera_dis`` = OpenCV DIS (the same weights),
+   ``camera_gt_flow`` = the twin's ground-truth optical flow (the upper bound; twin only);
 2. the static pixels by the 8-point reference mask, the five-point motion of them, its
    unit t scaled by the reference translation norm of the sequence's poses (ground truth on
-   the twin): :func:`flowcore.camera.static_mask.pair_odometry`;
+   the twin): :func:`flowcore.camera.static_mask.pair_odometry`. ``camera_model`` is the
+   paper's pipeline: the backend's learned motion mask (from the images, the reference
+   mask and the flow) picks the static pixels (m >= 0.5 of the weighted ones) for the
+   five-point fit; ``camera_model_fc`` takes the backend's regressed rotation and unit
+   translation themselves, scaled the same way (what the fully connected layer learned);
 3. the camera motion moved into the lidar frame (T_lidar_2_from_1) and scored as the grid
    rows are (:mod:`flowcore.eval.rows`): chained from frame A's pose, expressed as KITTI
    camera-0 poses, KITTI devkit drift. The rows therefore compare with the grid rows.
@@ -19,7 +24,9 @@ the consistency mask; GT: reading it), ``ms_odometry_per_pair`` that of step 2; 
 rendering and loading are not timed. ``epe_static`` / ``epe_moving`` in PIXELS against the
 twin's ground-truth flow on non-occluded pixels (finite ground truth, ``visible_next``),
 split by its moving mask; ``moving_iou_pct`` the IoU of the reference mask's moving pixels
-(m_ref < 0.5) with the ground-truth moving pixels on those pixels. A pair whose flow gives
+(m_ref < 0.5; the learned mask's for the model rows) with the ground-truth moving pixels
+on those pixels. The model rows' ``ms_per_pair`` is the frontend's (both directions),
+their ``ms_odometry_per_pair`` reference mask + backend + five-point. A pair whose flow gives
 no fundamental or essential matrix (the ego standing still) counts the identity motion and
 is counted in ``n_degenerate_pairs``.
 """
@@ -42,7 +49,13 @@ from flowcore.eval.rows import MethodAccumulator, method_row, progress_bar, traj
 from flowcore.frame import CameraGT, Frame, Sequence
 
 # row name -> flow source of flowcore.camera.flows
-CAMERA_METHODS: dict[str, str] = {"camera_dis": "dis", "camera_gt_flow": "gt"}
+CAMERA_METHODS: dict[str, str] = {
+    "camera_model": "model",
+    "camera_model_fc": "model",
+    "camera_dis": "dis",
+    "camera_gt_flow": "gt",
+}
+MODEL_ROWS = ("camera_model", "camera_model_fc")
 CAMERA_UNITS = {
     "are_1e3_deg_per_m": "1e-3 deg/m",
     "ate_pct": "%",
@@ -52,9 +65,14 @@ CAMERA_UNITS = {
     "epe_moving": "px",
     "moving_iou_pct": "%",
 }
-NO_MODEL_NOTE = (
-    "no 'model' row: no camera network is trained yet (docs/camera_pipeline.md, 'Not built')"
-)
+NO_MODEL_NOTE = "no camera_model rows: this build ships no camera checkpoint (camera.pt)"
+
+
+@dataclass(frozen=True, eq=False)
+class _LearnedMask:
+    """The backend's motion mask in the place of a StaticMask (``reference`` = m)."""
+
+    reference: np.ndarray
 
 
 def _image(frame: Frame) -> np.ndarray:
@@ -114,13 +132,76 @@ def _run_method(
     )
 
 
+def _run_model(
+    accs: dict[str, _CameraAccumulator],
+    net,
+    pair: tuple[Frame, Frame],
+    images: tuple[np.ndarray, np.ndarray],
+    gt: CameraGT | None,
+    norm_m: float,
+) -> None:
+    """Both model rows of one pair from one frontend pass (module docstring)."""
+    from flowcore.camera.network import backend_motion
+    from flowcore.camera.odometry import lidar_motion_from_camera, odometry_from_flow
+    from flowcore.camera.odometry import scaled_transform
+    from flowcore.camera.static_mask import static_mask
+
+    f1, f2 = pair
+    K, T_cam_from_lidar = camera_of(f1)
+    t0 = time.perf_counter()
+    flow = camera_pair_flow("model", *images, gt, pair=(f1.index, f2.index), network=net)
+    t1 = time.perf_counter()
+    T_mask = T_fc = np.eye(4)
+    learned = None
+    try:
+        ref = static_mask(flow)
+    except DegenerateInputError:
+        ref = None
+        for name in MODEL_ROWS:
+            accs[name].n_degenerate += 1
+    if ref is not None:
+        out = backend_motion(net, *images, flow.flow, ref.reference)
+        m = out.motion_mask[0, 0].numpy()
+        learned = _LearnedMask(m)
+        T_cam = scaled_transform(out.R[0].numpy(), out.t_unit[0].numpy(), norm_m)
+        T_fc = lidar_motion_from_camera(T_cam, T_cam_from_lidar)
+        static = (np.asarray(flow.weights) > 0) & (m >= 0.5)
+        try:
+            odo = odometry_from_flow(
+                flow.flow, K, T_cam_from_lidar, reference_norm_m=norm_m, static_mask=static
+            )
+            T_mask = odo.T_lidar_2_from_1
+        except DegenerateInputError:
+            accs["camera_model"].n_degenerate += 1
+    ms_odo = 1000.0 * (time.perf_counter() - t1)
+    scores = ((None, 0), (None, 0), None) if gt is None else _flow_scores(flow, learned, gt)
+    for name, T in (("camera_model", T_mask), ("camera_model_fc", T_fc)):
+        accs[name].ms_odometry.append(ms_odo)
+        accs[name].add_pair(
+            T,
+            1000.0 * (t1 - t0),
+            epe_static=scores[0],
+            epe_moving=scores[1],
+            moving_iou_pct=scores[2],
+        )
+
+
 def evaluate_camera(
-    seq: Sequence, *, frames: range, baselines: bool = False, progress: bool = True
+    seq: Sequence,
+    *,
+    frames: range,
+    baselines: bool = False,
+    progress: bool = True,
+    network=None,
 ) -> dict:
     """Camera odometry rows over the pairs within ``frames`` (module docstring).
 
+    Args:
+        network: a :class:`flowcore.camera.network.CameraNetwork` for the model rows;
+            None: the shipped one, or no model rows (a note) where the build ships none.
+
     Returns:
-        ``{"rows": [...], "n_pairs", "modality": "camera", "units", "notes"}``.
+        ``{"rows": [...], "n_pairs", "modality": "camera", "units", "notes", "checkpoint"}``.
 
     Raises:
         FlowvizError: the sequence has no camera calibration or image.
@@ -130,8 +211,15 @@ def evaluate_camera(
     f1 = seq.frame(frames.start)
     camera_of(f1)  # no calibration: fail before any work
     has_gt = camera_gt_of(seq, f1.index) is not None
-    names = ["camera_dis"]
-    notes = [NO_MODEL_NOTE]
+    notes = []
+    if network is None:
+        from flowcore.camera.network import load_default_camera_network
+
+        try:
+            network = load_default_camera_network()
+        except FlowvizError:
+            notes.append(NO_MODEL_NOTE)
+    names = (list(MODEL_ROWS) if network is not None else []) + ["camera_dis"]
     if baselines:
         if has_gt:
             names.append("camera_gt_flow")
@@ -145,8 +233,11 @@ def evaluate_camera(
             image_2 = _image(f2)
             gt = camera_gt_of(seq, i) if has_gt else None
             norm = reference_translation_norm(ego_lidar_motion(f1, f2), camera_of(f1)[1])
+            if network is not None:
+                _run_model(accs, network, (f1, f2), (image_1, image_2), gt, norm)
             for name, acc in accs.items():
-                _run_method(acc, CAMERA_METHODS[name], (f1, f2), (image_1, image_2), gt, norm)
+                if name not in MODEL_ROWS:
+                    _run_method(acc, CAMERA_METHODS[name], (f1, f2), (image_1, image_2), gt, norm)
             f1, image_1 = f2, image_2
             bar.update(1)
     rows = []
@@ -170,4 +261,5 @@ def evaluate_camera(
         "modality": "camera",
         "units": CAMERA_UNITS,
         "notes": notes,
+        "checkpoint": None if network is None or network.path is None else str(network.path),
     }

@@ -1,0 +1,192 @@
+"""Camera training (flowcore.camera.train): stages, resume, checkpoints, a learned shift."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from flowcore.camera.network import (
+    load_camera_checkpoint,
+    network_flows,
+    save_camera_checkpoint,
+)
+from flowcore.camera.train import reference_masks, train_camera
+from flowcore.camera.train_config import (
+    CameraDataConfig,
+    CameraScheduleConfig,
+    CameraTrainConfig,
+    load_camera_train_config,
+)
+from flowcore.camera.train_data import CameraPairSource
+from flowcore.errors import DataFormatError
+from flowcore.train.checkpoint import CheckpointError
+from flowcore.train.config import RunConfig
+
+from toy_camera import ToyCameraSequence
+
+
+def _config(frontend=2, backend=2, joint=2, **sched) -> CameraTrainConfig:
+    return CameraTrainConfig(
+        data=CameraDataConfig(twin_sequences=("toy",), frames_per_sequence=4, crop_hw=(64, 128)),
+        schedule=CameraScheduleConfig(
+            batch_size=2, frontend_steps=frontend, backend_steps=backend, joint_steps=joint, **sched
+        ),
+        run=RunConfig(checkpoint_every=1, num_threads=1),
+    )
+
+
+def _source(config, **kw) -> CameraPairSource:
+    return CameraPairSource(config.data, sequences=[ToyCameraSequence(**kw)], progress=False)
+
+
+def _params(module) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in module.parameters()]
+
+
+def _same(a, b) -> bool:
+    return all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+def test_stages_train_only_their_networks(tmp_path):
+    cfg = _config()
+    src = _source(cfg)
+    states = []
+    for k in range(1, 7):
+        train_camera(cfg, tmp_path, resume=True, progress=False, source=src, stop_after=1)
+        net, ckpt = load_camera_checkpoint(tmp_path / "checkpoint.pt")
+        assert ckpt.extra["step"] == k
+        states.append((_params(net.frontend), _params(net.backend)))
+    log = [json.loads(line) for line in (tmp_path / "train_log.jsonl").read_text().splitlines()]
+    assert [r["stage"] for r in log] == ["frontend"] * 2 + ["backend"] * 2 + ["joint"] * 2
+    assert [r["step"] for r in log] == list(range(1, 7))
+    # frontend stage: the backend stays at its initialisation
+    assert _same(states[0][1], states[1][1]) and not _same(states[0][0], states[1][0])
+    # backend stage: the frontend is frozen, the backend moves
+    assert _same(states[1][0], states[3][0]) and not _same(states[1][1], states[3][1])
+    # joint: both move
+    assert not _same(states[3][0], states[5][0]) and not _same(states[3][1], states[5][1])
+    assert all(np.isfinite(r["loss"]) for r in log)
+    assert "motion_fw" in log[2] and log[4]["motion"] > 0 and "census" in log[4]
+    assert (tmp_path / "final.pt").is_file()
+
+
+def test_a_resumed_run_gives_the_uninterrupted_weights(tmp_path):
+    cfg = _config(frontend=2, backend=1, joint=1)
+    whole = train_camera(cfg, tmp_path / "a", progress=False, source=_source(cfg))
+    part = train_camera(cfg, tmp_path / "b", progress=False, source=_source(cfg), stop_after=3)
+    assert part.final_checkpoint is None and part.steps_done == 3
+    rest = train_camera(cfg, tmp_path / "b", resume=True, progress=False, source=_source(cfg))
+    assert rest.steps_done == 1
+    assert (rest.frontend_sha256, rest.backend_sha256) == (
+        whole.frontend_sha256,
+        whole.backend_sha256,
+    )
+
+
+def test_the_frontend_learns_a_pan(tmp_path):
+    """Frame i+1 is frame i shifted 3 px to the right: 40 frontend steps take the median
+    forward flow from ~0 to within 0.5 px of +3 (measured: 3.09)."""
+    cfg = _config(frontend=40, backend=0, joint=0, lr_frontend=1e-3)
+    cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, checkpoint_every=100))
+    seq = ToyCameraSequence(n_frames=6)
+    src = CameraPairSource(
+        dataclasses.replace(cfg.data, frames_per_sequence=6), sequences=[seq], progress=False
+    )
+    torch.manual_seed(0)
+    from flowcore.camera.frontend import build_camera_frontend
+    from flowcore.camera.network import CameraNetwork
+    from flowcore.camera.backend import MotionBackend
+
+    untrained = CameraNetwork(build_camera_frontend(cfg.model), MotionBackend(cfg.backend)).eval()
+    before = np.median(network_flows(untrained, seq.image(2), seq.image(3))[0][0])
+    train_camera(cfg, tmp_path, progress=False, source=src)
+    net, _ = load_camera_checkpoint(tmp_path / "final.pt")
+    fw, _ = network_flows(net, seq.image(2), seq.image(3))
+    after = np.median(fw[0, 8:-8, 8:-8])
+    assert abs(before) < 1.0
+    assert abs(after - 3.0) < 0.5, after
+    assert abs(np.median(fw[1])) < 0.5  # no vertical flow
+
+
+def test_windows_move_the_principal_point():
+    cfg = _config()
+    src = _source(cfg)
+    img1, img2, K = src.batch(0, batch_size=3, seed=0)
+    assert img1.shape == (3, 3, 64, 128) and img2.shape == img1.shape and K.shape == (3, 3, 3)
+    assert 0.0 <= float(img1.min()) and float(img1.max()) <= 1.0
+    full = src.K[0]
+    for b in range(3):
+        dc, dr = full[0, 2] - float(K[b, 0, 2]), full[1, 2] - float(K[b, 1, 2])
+        assert dc == int(dc) and dr == int(dr) and 0 <= dc <= 144 - 128 and 0 <= dr <= 72 - 64
+        assert float(K[b, 0, 0]) == full[0, 0]
+    # deterministic in (seed, step)
+    again = src.batch(0, batch_size=3, seed=0)
+    assert torch.equal(again[0], img1) and torch.equal(again[2], K)
+    assert not torch.equal(src.batch(1, batch_size=3, seed=0)[0], img1)
+
+
+def test_reference_masks_of_a_pan_are_static_and_of_no_flow_are_one():
+    flow = torch.zeros(2, 2, 40, 60)
+    flow[0, 0] = 3.0  # a pure pan: every pixel on its epipolar line
+    valid = torch.ones(2, 1, 40, 60)
+    ref = reference_masks(flow, valid)
+    assert ref.shape == (2, 1, 40, 60)
+    assert float(ref[0].mean()) > 0.99
+    assert torch.equal(ref[1], torch.ones(1, 40, 60))  # zero flow: no F, Zhou's target 1
+
+
+def test_checkpoints_refuse_what_they_cannot_load(tmp_path):
+    cfg = _config()
+    from flowcore.camera.backend import MotionBackend
+    from flowcore.camera.frontend import build_camera_frontend
+    from flowcore.model import ModelConfig, build_model
+    from flowcore.train.checkpoint import save_checkpoint
+
+    fe, be = build_camera_frontend(cfg.model), MotionBackend(cfg.backend)
+    path = save_camera_checkpoint(tmp_path / "c.pt", fe, cfg.model, be, half=True, step=7)
+    net, ckpt = load_camera_checkpoint(path)
+    assert ckpt.extra["step"] == 7 and net.step == 7 and len(net.sha256) == 64
+    grid = save_checkpoint(tmp_path / "g.pt", build_model(ModelConfig()), ModelConfig())
+    with pytest.raises(CheckpointError, match="not a camera checkpoint"):
+        load_camera_checkpoint(grid)
+    (tmp_path / "cut.pt").write_bytes(path.read_bytes()[:1000])
+    with pytest.raises(CheckpointError, match="truncated or corrupt"):
+        load_camera_checkpoint(tmp_path / "cut.pt")
+
+
+def test_config_is_strict_and_the_shipped_one_loads(tmp_path):
+    from flowcore.train.config import shipped_config_path
+
+    cfg = load_camera_train_config(shipped_config_path("camera_cpu"))
+    assert cfg.model.in_channels == 3 and cfg.schedule.total_steps > 0
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("modality: camera\nschedule: {frontend_step: 3}\n")
+    with pytest.raises(DataFormatError, match="frontend_step"):
+        load_camera_train_config(bad)
+    with pytest.raises(ValueError, match="no steps"):
+        CameraScheduleConfig(frontend_steps=0, backend_steps=0, joint_steps=0)
+
+
+def test_cli_trains_a_camera_config_on_the_twin(tmp_path, capsys):
+    from flowcore.cli import main
+
+    cfg = tmp_path / "cam.yaml"
+    cfg.write_text(
+        "modality: camera\nname: tiny\n"
+        "data: {twin_sequences: ['00'], frames_per_sequence: 3, crop_hw: [64, 128]}\n"
+        "schedule: {batch_size: 1, frontend_steps: 1, backend_steps: 1, joint_steps: 1}\n"
+        "run: {checkpoint_every: 1, num_threads: 1}\n"
+    )
+    out = tmp_path / "run"
+    assert main(["train", "--config", str(cfg), "--out", str(out), "--no-progress", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["steps_done"] == 3 and summary["final_checkpoint"].endswith("final.pt")
+    assert load_camera_train_config(out / "config.yaml").name == "tiny"
+    assert main(["train", "--config", str(cfg), "--out", str(out)]) == 2
+    assert "holds a run already" in capsys.readouterr().err
+    assert main(["train", "--config", str(cfg), "--out", str(tmp_path / "x"), "--device", "cuda"]) == 2
+    assert "CPU only" in capsys.readouterr().err
