@@ -171,7 +171,7 @@ def train_camera(
             with open(out_dir / LOG, "a") as f:
                 f.write(json.dumps(rec) + "\n")
 
-        def save(path, **extra):
+        def save(path, done=done, **extra):
             save_camera_checkpoint(
                 path, frontend, config.model, backend, step=done, **meta, **extra
             )

@@ -142,8 +142,11 @@ def _run_model(
 ) -> None:
     """Both model rows of one pair from one frontend pass (module docstring)."""
     from flowcore.camera.network import backend_motion
-    from flowcore.camera.odometry import lidar_motion_from_camera, odometry_from_flow
-    from flowcore.camera.odometry import scaled_transform
+    from flowcore.camera.odometry import (
+        lidar_motion_from_camera,
+        odometry_from_flow,
+        scaled_transform,
+    )
     from flowcore.camera.static_mask import static_mask
 
     f1, f2 = pair

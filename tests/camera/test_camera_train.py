@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from toy_camera import ToyCameraSequence
 
 from flowcore.camera.network import (
     load_camera_checkpoint,
@@ -25,8 +26,6 @@ from flowcore.camera.train_data import CameraPairSource
 from flowcore.errors import DataFormatError
 from flowcore.train.checkpoint import CheckpointError
 from flowcore.train.config import RunConfig
-
-from toy_camera import ToyCameraSequence
 
 
 def _config(frontend=2, backend=2, joint=2, **sched) -> CameraTrainConfig:
@@ -97,9 +96,9 @@ def test_the_frontend_learns_a_pan(tmp_path):
         dataclasses.replace(cfg.data, frames_per_sequence=6), sequences=[seq], progress=False
     )
     torch.manual_seed(0)
+    from flowcore.camera.backend import MotionBackend
     from flowcore.camera.frontend import build_camera_frontend
     from flowcore.camera.network import CameraNetwork
-    from flowcore.camera.backend import MotionBackend
 
     untrained = CameraNetwork(build_camera_frontend(cfg.model), MotionBackend(cfg.backend)).eval()
     before = np.median(network_flows(untrained, seq.image(2), seq.image(3))[0][0])
@@ -188,5 +187,7 @@ def test_cli_trains_a_camera_config_on_the_twin(tmp_path, capsys):
     assert load_camera_train_config(out / "config.yaml").name == "tiny"
     assert main(["train", "--config", str(cfg), "--out", str(out)]) == 2
     assert "holds a run already" in capsys.readouterr().err
-    assert main(["train", "--config", str(cfg), "--out", str(tmp_path / "x"), "--device", "cuda"]) == 2
+    assert (
+        main(["train", "--config", str(cfg), "--out", str(tmp_path / "x"), "--device", "cuda"]) == 2
+    )
     assert "CPU only" in capsys.readouterr().err
