@@ -57,7 +57,7 @@ class CameraPairResult:
             "K": self.K.tolist(),
             "weights": "finite ground-truth flow"
             if self.flow.source == "gt"
-            else "forward-backward consistent DIS flow inside the image",
+            else f"forward-backward consistent {self.flow.source} flow inside the image",
             "scale_reference": "poses (ground truth on the twin)",
         }
 
@@ -101,9 +101,11 @@ def camera_pair(
     *,
     depth: int,
     config: CameraExtractConfig = CameraExtractConfig(),
+    network=None,
 ) -> CameraPairResult:
-    """Flow of the pair (frame - 1, frame) from ``source`` ("gt" or "dis"), its recursive
-    extraction, and scores where the sequence has camera ground truth (the twin).
+    """Flow of the pair (frame - 1, frame) from ``source`` ("gt", "dis" or "model": the
+    camera frontend ``network``, default the shipped one), its recursive extraction, and
+    scores where the sequence has camera ground truth (the twin).
 
     Raises:
         FlowvizError: unknown source, no camera calibration or image, no ground truth for
@@ -113,8 +115,10 @@ def camera_pair(
     camera_of(f1)  # no calibration: fail before rendering anything
     gt = camera_gt_of(seq, f1.index)
     image_1 = f1.image_2
-    image_2 = f2.image_2 if source == "dis" else None
-    flow = camera_pair_flow(source, image_1, image_2, gt, pair=(f1.index, f2.index))
+    image_2 = f2.image_2 if source != "gt" else None
+    flow = camera_pair_flow(
+        source, image_1, image_2, gt, pair=(f1.index, f2.index), network=network
+    )
     return extract_camera_pair(f1, f2, flow, gt, depth=depth, config=config, image_1=image_1)
 
 

@@ -1,7 +1,12 @@
 """Camera training behind ``flowviz train --config camera.yaml`` (paper Sec. IV-B), on CPU.
 
-Three stages (:class:`flowcore.camera.train_config.CameraScheduleConfig`):
+Four stages (:class:`flowcore.camera.train_config.CameraScheduleConfig`):
 
+0. ``proxy``: the frontend regresses DIS's consistent flow (the stand-in for UnFlow's
+   pretrained weights, :mod:`flowcore.camera.train_config`): per pyramid level and
+   direction the mean end-point error, in that level's pixels, between the level's flow
+   and the proxy area-down-sampled to it, over the pixels whose proxy weight is 1 there,
+   levels weighted as the census term (``loss.pyramid_weights``); Adam at ``lr_proxy``;
 1. ``frontend``: FlowNetC on RGB windows with UnFlow's objective
    (:func:`flowcore.camera.frontend.camera_frontend_loss`), Adam at ``lr_frontend``;
 2. ``backend``: the frontend frozen; per direction the reference mask of its flow (8-point
@@ -142,7 +147,11 @@ def train_camera(
         t0 = time.perf_counter()
         stage = sched.stage_at(step)
         img1, img2, K = source.batch(step, batch_size=sched.batch_size, seed=config.run.seed)
-        loss, terms = _stage_loss(stage, config, frontend, backend, img1, img2, K)
+        if stage == "proxy":
+            targets = source.proxy_batch(step, batch_size=sched.batch_size, seed=config.run.seed)
+            loss, terms = _proxy_loss(config, frontend, img1, img2, targets)
+        else:
+            loss, terms = _stage_loss(stage, config, frontend, backend, img1, img2, K)
         opt_f.zero_grad(set_to_none=True)
         opt_b.zero_grad(set_to_none=True)
         if torch.isfinite(loss):
@@ -157,10 +166,12 @@ def train_camera(
             continue
         if stage != "backend":
             for g in opt_f.param_groups:
-                g["lr"] = sched.lr_frontend if stage == "frontend" else sched.lr_joint
+                g["lr"] = {"proxy": sched.lr_proxy, "frontend": sched.lr_frontend}.get(
+                    stage, sched.lr_joint
+                )
             torch.nn.utils.clip_grad_norm_(frontend.parameters(), sched.grad_clip_norm)
             opt_f.step()
-        if stage != "frontend":
+        if stage in ("backend", "joint"):
             torch.nn.utils.clip_grad_norm_(backend.parameters(), sched.grad_clip_norm)
             opt_b.step()
         last_terms = terms
@@ -206,6 +217,43 @@ def _finite_grads(*modules: torch.nn.Module) -> bool:
         for m in modules
         for p in m.parameters()
     )
+
+
+def proxy_epe(flows: list[torch.Tensor], target: torch.Tensor, weight: torch.Tensor, pyramid):
+    """(loss, per-level EPE in image px): ``flows`` finest first, each (B, 2, h, w) in
+    image pixels; target (B, 2, H, W) px; weight (B, 1, H, W) in [0, 1] (stage 0)."""
+    H, W = target.shape[-2:]
+    total = target.new_zeros(())
+    epes = []
+    for level, flow in enumerate(flows):
+        w_level = pyramid[level] if level < len(pyramid) else 0.0
+        h, w = flow.shape[-2:]
+        stride = flow.new_tensor([W / w, H / h]).view(1, 2, 1, 1)
+        t = torch.nn.functional.adaptive_avg_pool2d(target, (h, w))
+        m = (torch.nn.functional.adaptive_avg_pool2d(weight, (h, w)) > 0.999).float()
+        epe = ((flow - t) / stride).norm(dim=1, keepdim=True)
+        val = (epe * m).sum() / m.sum().clamp_min(1.0)
+        epes.append(val * stride[0, 0, 0, 0])  # in image pixels
+        total = total + w_level * val
+    return total, epes
+
+
+def _proxy_loss(config, frontend, img1, img2, targets):
+    """Stage 0 (module docstring): (loss, {term: float})."""
+    fw_t, bw_t, w_fw, w_bw = targets
+    frontend.train()
+    x1, x2 = frontend_input(img1), frontend_input(img2)
+    pyramid = config.loss.pyramid_weights
+    loss_fw, epe_fw = proxy_epe(frontend(x1, x2), fw_t, w_fw, pyramid)
+    loss_bw, epe_bw = proxy_epe(frontend(x2, x1), bw_t, w_bw, pyramid)
+    with torch.no_grad():
+        terms = {
+            "proxy": float(loss_fw + loss_bw),
+            "proxy_epe_px": float(epe_fw[0] + epe_bw[0]) / 2,
+            "proxy_epe_coarse_px": float(epe_fw[-1] + epe_bw[-1]) / 2,
+        }
+    terms["proxy_weight_mean"] = float(w_fw.mean())
+    return loss_fw + loss_bw, terms
 
 
 def _stage_loss(stage, config, frontend, backend, img1, img2, K):

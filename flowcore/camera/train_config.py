@@ -1,9 +1,14 @@
 """Configuration of camera training (``flowviz train`` on a YAML with ``modality: camera``).
 
 The paper trains its camera networks in three stages (Sec. IV-B): "the frontend network is
-trained first with its own losses, then the backend with the frontend fixed, then both".
-:class:`CameraScheduleConfig` gives each stage its step count; a run's step s is in stage
-1 for s < frontend_steps, in stage 2 for the next backend_steps, in stage 3 after. Loaded
+trained first with its own losses, then the backend with the frontend fixed, then both",
+the frontend starting from UnFlow's pretrained weights. Those weights cannot be had
+offline, and a FlowNetC trained from scratch with UnFlow's census loss did not move off
+zero flow in 300 steps on this CPU (docs/camera_pipeline.md, "Training"), so a stage 0
+stands in for the pretraining: the frontend regresses OpenCV DIS's forward-backward
+consistent flow of the same pairs (label-free proxy targets, as in Zhu et al.'s "guided
+optical flow learning", 2017). :class:`CameraScheduleConfig` gives each stage its step
+count; they run in the order of :data:`STAGES`. Loaded
 strictly like :mod:`flowcore.train.config` (unknown keys are errors naming the key).
 """
 
@@ -20,7 +25,7 @@ from flowcore.model.config import ModelConfig
 from flowcore.train.config import RunConfig
 
 MODALITY = "camera"
-STAGES = ("frontend", "backend", "joint")
+STAGES = ("proxy", "frontend", "backend", "joint")
 
 
 def _camera_model() -> ModelConfig:
@@ -53,12 +58,14 @@ class CameraDataConfig:
 
 @dataclass(frozen=True)
 class CameraScheduleConfig:
-    """Steps per stage (module docstring), Adam's learning rates per network, batch size."""
+    """Steps per stage (module docstring), Adam's learning rates per stage, batch size."""
 
     batch_size: int = 4
+    proxy_steps: int = 0
     frontend_steps: int = 2000
     backend_steps: int = 400
     joint_steps: int = 200
+    lr_proxy: float = 1e-3
     lr_frontend: float = 3e-4
     lr_backend: float = 1e-4
     lr_joint: float = 5e-5  # the frontend's rate in stage 3 (the backend keeps lr_backend)
@@ -66,7 +73,7 @@ class CameraScheduleConfig:
     grad_clip_norm: float = 10.0
 
     def __post_init__(self) -> None:
-        for name in ("frontend_steps", "backend_steps", "joint_steps"):
+        for name in ("proxy_steps", "frontend_steps", "backend_steps", "joint_steps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"schedule.{name} must be an int >= 0, got {v!r}")
@@ -74,20 +81,27 @@ class CameraScheduleConfig:
             raise ValueError("the schedule has no steps: every stage has 0")
         if not isinstance(self.batch_size, int) or self.batch_size < 1:
             raise ValueError(f"schedule.batch_size must be an int >= 1, got {self.batch_size!r}")
-        for name in ("lr_frontend", "lr_backend", "lr_joint", "grad_clip_norm"):
+        for name in ("lr_proxy", "lr_frontend", "lr_backend", "lr_joint", "grad_clip_norm"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"schedule.{name} must be > 0, got {getattr(self, name)!r}")
 
     @property
+    def stage_steps(self) -> tuple[int, ...]:
+        """Steps of each of :data:`STAGES`."""
+        return (self.proxy_steps, self.frontend_steps, self.backend_steps, self.joint_steps)
+
+    @property
     def total_steps(self) -> int:
-        return self.frontend_steps + self.backend_steps + self.joint_steps
+        return sum(self.stage_steps)
 
     def stage_at(self, step: int) -> str:
-        """The stage of 0-based step ``step`` (module docstring)."""
-        if step < self.frontend_steps:
-            return "frontend"
-        if step < self.frontend_steps + self.backend_steps:
-            return "backend"
+        """The stage of 0-based step ``step`` (module docstring); steps past the schedule
+        (``--steps`` beyond it) are ``joint``."""
+        end = 0
+        for name, n in zip(STAGES, self.stage_steps, strict=True):
+            end += n
+            if step < end:
+                return name
         return "joint"
 
 

@@ -15,10 +15,10 @@ and motion errors); elsewhere those are null.
 ``--modality camera`` (flowcore.camera.extract, docs/camera_pipeline.md) runs the same
 recursion on the optical flow of the camera images (``image_2``) with five-point fits:
 ``--flow gt`` the twin's camera ground-truth flow, ``--flow dis`` OpenCV DIS on the two
-images; ``--flow model`` exits with status 2 (no camera checkpoint yet: no camera
-frontend is trained). Masks are on frame I-1's image (``level_<k>.png``, ``levels.png``,
+images; ``--flow model`` the trained camera frontend (the shipped ``camera.pt`` or a
+camera ``--checkpoint``; exit 2 where there is none). Masks are on frame I-1's image (``level_<k>.png``, ``levels.png``,
 ``overlay.png``: the image tinted with the level colours); ``--threshold`` is in pixels
-(default 0.1 for gt, 1.0 for dis) and ``--min-cells`` counts pixels (default 50). Level 0's
+(default 0.1 for gt, 1.0 for dis and model) and ``--min-cells`` counts pixels (default 50). Level 0's
 motion is also given scaled by the reference translation norm of the sequence's poses
 (ground truth on the twin), in the camera and the lidar frame.
 """
@@ -229,21 +229,27 @@ def _camera_config(args):
         raise FlowvizError(f"--threshold/--min-cells: {exc}") from None
 
 
+def _camera_network(args: argparse.Namespace):
+    """The camera networks of ``--checkpoint`` or the shipped ones (``--flow model``)."""
+    from flowcore.camera.network import default_camera_checkpoint_path, load_camera_checkpoint
+
+    path = args.checkpoint if args.checkpoint is not None else default_camera_checkpoint_path()
+    return load_camera_checkpoint(path)[0]
+
+
 def _run_camera(args: argparse.Namespace) -> int:
-    if args.flow == "model":
-        raise FlowvizError(
-            "--modality camera --flow model: no camera checkpoint yet (training of the camera "
-            "frontend is not built yet); use --flow gt or --flow dis"
-        )
     from flowcore.camera.pair import camera_pair
 
+    if args.flow != "model" and args.checkpoint is not None:
+        raise FlowvizError(f"--checkpoint is for --flow model, not --flow {args.flow}")
+    network = _camera_network(args) if args.flow == "model" else None
     config = _camera_config(args)
     seq = _open(args)
     print(
         f"flowviz extract: camera {args.flow} flow of pair ({args.frame - 1}, {args.frame})",
         file=sys.stderr,
     )
-    pair = camera_pair(seq, args.frame, args.flow, depth=args.depth, config=config)
+    pair = camera_pair(seq, args.frame, args.flow, depth=args.depth, config=config, network=network)
     out = {
         "sequence": args.seq,
         "source": "kitti" if args.data else "twin",
@@ -254,7 +260,7 @@ def _run_camera(args: argparse.Namespace) -> int:
         "depth": args.depth,
         "image": pair.image_record(),
         "config": _plain(config),
-        "checkpoint": None,
+        "checkpoint": None if network is None else str(network.path),
         "note": None,
         **pair.record(),
     }

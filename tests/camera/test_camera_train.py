@@ -15,7 +15,7 @@ from flowcore.camera.network import (
     network_flows,
     save_camera_checkpoint,
 )
-from flowcore.camera.train import reference_masks, train_camera
+from flowcore.camera.train import proxy_epe, reference_masks, train_camera
 from flowcore.camera.train_config import (
     CameraDataConfig,
     CameraScheduleConfig,
@@ -28,11 +28,16 @@ from flowcore.train.checkpoint import CheckpointError
 from flowcore.train.config import RunConfig
 
 
-def _config(frontend=2, backend=2, joint=2, **sched) -> CameraTrainConfig:
+def _config(frontend=2, backend=2, joint=2, proxy=0, **sched) -> CameraTrainConfig:
     return CameraTrainConfig(
         data=CameraDataConfig(twin_sequences=("toy",), frames_per_sequence=4, crop_hw=(64, 128)),
         schedule=CameraScheduleConfig(
-            batch_size=2, frontend_steps=frontend, backend_steps=backend, joint_steps=joint, **sched
+            batch_size=2,
+            proxy_steps=proxy,
+            frontend_steps=frontend,
+            backend_steps=backend,
+            joint_steps=joint,
+            **sched,
         ),
         run=RunConfig(checkpoint_every=1, num_threads=1),
     )
@@ -51,17 +56,20 @@ def _same(a, b) -> bool:
 
 
 def test_stages_train_only_their_networks(tmp_path):
-    cfg = _config()
+    cfg = _config(proxy=1)
     src = _source(cfg)
+    train_camera(cfg, tmp_path, progress=False, source=src, stop_after=1)  # the proxy step
     states = []
-    for k in range(1, 7):
+    for k in range(2, 8):
         train_camera(cfg, tmp_path, resume=True, progress=False, source=src, stop_after=1)
         net, ckpt = load_camera_checkpoint(tmp_path / "checkpoint.pt")
         assert ckpt.extra["step"] == k
         states.append((_params(net.frontend), _params(net.backend)))
     log = [json.loads(line) for line in (tmp_path / "train_log.jsonl").read_text().splitlines()]
-    assert [r["stage"] for r in log] == ["frontend"] * 2 + ["backend"] * 2 + ["joint"] * 2
-    assert [r["step"] for r in log] == list(range(1, 7))
+    stages = ["proxy"] + ["frontend"] * 2 + ["backend"] * 2 + ["joint"] * 2
+    assert [r["stage"] for r in log] == stages
+    assert [r["step"] for r in log] == list(range(1, 8))
+    assert log[0]["proxy_epe_px"] > 0 and "census" not in log[0]
     # frontend stage: the backend stays at its initialisation
     assert _same(states[0][1], states[1][1]) and not _same(states[0][0], states[1][0])
     # backend stage: the frontend is frozen, the backend moves
@@ -69,7 +77,7 @@ def test_stages_train_only_their_networks(tmp_path):
     # joint: both move
     assert not _same(states[3][0], states[5][0]) and not _same(states[3][1], states[5][1])
     assert all(np.isfinite(r["loss"]) for r in log)
-    assert "motion_fw" in log[2] and log[4]["motion"] > 0 and "census" in log[4]
+    assert "motion_fw" in log[3] and log[5]["motion"] > 0 and "census" in log[5]
     assert (tmp_path / "final.pt").is_file()
 
 
@@ -191,3 +199,27 @@ def test_cli_trains_a_camera_config_on_the_twin(tmp_path, capsys):
         main(["train", "--config", str(cfg), "--out", str(tmp_path / "x"), "--device", "cuda"]) == 2
     )
     assert "CPU only" in capsys.readouterr().err
+
+
+def test_proxy_targets_are_dis_of_the_pair_and_the_epe_is_in_image_pixels():
+    cfg = _config(proxy=1)
+    src = _source(cfg)
+    fw, bw, w_fw, w_bw = src.proxy_batch(0, batch_size=2, seed=0)
+    assert fw.shape == (2, 2, 64, 128) and w_fw.shape == (2, 1, 64, 128)
+    inside = w_fw > 0
+    assert float(inside.float().mean()) > 0.5
+    # the toy pans +3 px: DIS finds it on the consistent pixels, both ways
+    assert abs(float(fw[:, 0:1][inside].median()) - 3.0) < 0.3
+    assert abs(float(bw[:, 0:1][w_bw > 0].median()) + 3.0) < 0.3
+    # EPE of a pyramid against a constant target: exact = 0; 1 px off at every level = 1 px
+    target = torch.zeros(1, 2, 64, 128)
+    target[:, 0] = 3.0
+    weight = torch.ones(1, 1, 64, 128)
+    exact = [torch.full((1, 2, 64 // s, 128 // s), 0.0) for s in (4, 8, 16)]
+    for f in exact:
+        f[:, 0] = 3.0
+    loss, epes = proxy_epe(exact, target, weight, (1.0, 1.0, 1.0))
+    assert float(loss) == 0.0
+    off = [f + torch.tensor([0.0, 1.0]).view(1, 2, 1, 1) for f in exact]
+    _, epes = proxy_epe(off, target, weight, (1.0, 1.0, 1.0))
+    assert [round(float(e), 5) for e in epes] == [1.0, 1.0, 1.0]
