@@ -175,3 +175,52 @@ def backend_motion(
 
 def sha256_of(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def ship_camera_checkpoint(run_dir: str | Path, *, checkpoint: str = "final.pt", dest_dir=None):
+    """Copy a camera training run's networks into the package: ``camera.pt`` (float16,
+    no optimiser state) and ``camera.json`` beside it (sha256, step, source, the run's
+    training config). ``python -m flowcore.camera.network RUN_DIR [CHECKPOINT]``."""
+    import json
+
+    from flowcore.camera.train_config import load_camera_train_config
+    from flowcore.config_io import to_dict
+    from flowcore.fileio import atomic_write_text
+    from flowcore.train.default import CHECKPOINT_DIR
+
+    dest_dir = Path(dest_dir) if dest_dir is not None else CHECKPOINT_DIR
+    run_dir = Path(run_dir)
+    src = run_dir / checkpoint
+    net, ckpt = load_camera_checkpoint(src)
+    config = load_camera_train_config(run_dir / "config.yaml")
+    if config.model != ckpt.model_config or config.backend != net.backend.config:
+        raise FlowvizError(f"{src}: its networks differ from {run_dir / 'config.yaml'}")
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    out = save_camera_checkpoint(
+        dest_dir / DEFAULT_CAMERA_NAME,
+        net.frontend,
+        ckpt.model_config,
+        net.backend,
+        half=True,
+        step=ckpt.extra.get("step"),
+        name=config.name,
+        crop_hw=list(config.data.crop_hw),
+    )
+    record = {
+        "sha256": sha256_of(out),
+        "source": str(src),
+        "step": ckpt.extra.get("step"),
+        "dtype": "float16",
+        "train_config": to_dict(config),
+    }
+    atomic_write_text(dest_dir / "camera.json", json.dumps(record, indent=2) + "\n")
+    return out
+
+
+if __name__ == "__main__":  # pragma: no cover - a maintainer's command
+    import sys
+
+    args = sys.argv[1:]
+    if not 1 <= len(args) <= 2:
+        sys.exit("usage: python -m flowcore.camera.network RUN_DIR [CHECKPOINT_NAME]")
+    print(ship_camera_checkpoint(args[0], **({"checkpoint": args[1]} if len(args) == 2 else {})))

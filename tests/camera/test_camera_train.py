@@ -193,6 +193,17 @@ def test_cli_trains_a_camera_config_on_the_twin(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["steps_done"] == 3 and summary["final_checkpoint"].endswith("final.pt")
     assert load_camera_train_config(out / "config.yaml").name == "tiny"
+    # shipping: float16 weights, the record beside them
+    from flowcore.camera.network import sha256_of, ship_camera_checkpoint
+
+    shipped = ship_camera_checkpoint(out, dest_dir=tmp_path / "pkg")
+    record = json.loads((tmp_path / "pkg" / "camera.json").read_text())
+    assert record["sha256"] == sha256_of(shipped) and record["step"] == 3
+    assert record["train_config"]["name"] == "tiny"
+    net, ckpt = load_camera_checkpoint(shipped)
+    assert (
+        torch.load(shipped, weights_only=True)["backend_state"]["fc.weight"].dtype == torch.float16
+    )
     assert main(["train", "--config", str(cfg), "--out", str(out)]) == 2
     assert "holds a run already" in capsys.readouterr().err
     assert (
