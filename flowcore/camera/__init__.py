@@ -15,7 +15,12 @@
 - :mod:`~flowcore.camera.flows`, :mod:`~flowcore.camera.truth`: ground-truth and DIS
   flows, ground-truth motions.
 
-Pure numpy / torch / OpenCV: no web imports. Nothing here is trained (no camera weights).
+- :mod:`~flowcore.camera.train_config`, :mod:`~flowcore.camera.train_data`,
+  :mod:`~flowcore.camera.train`: the camera training (``flowviz train --config
+  camera_cpu``); :mod:`~flowcore.camera.network`: its checkpoints, the shipped
+  ``camera.pt`` and inference.
+
+Pure numpy / torch / OpenCV: no web imports.
 """
 
 from flowcore.camera.backend import BackendConfig, BackendOutput, MotionBackend, build_backend

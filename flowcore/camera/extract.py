@@ -43,9 +43,10 @@ from flowcore.extract.recursive import LevelSequence
 
 _EIGHT = np.ones((3, 3), bool)
 # inlier threshold per flow source (px, images at the twin's scale 0.5): the ground-truth
-# flow's static pixels lie within 1e-6 px of their lines, DIS's within ~0.7 px (p90);
-# what ``flowviz extract`` and the app's ``POST /api/extract`` use
-DEFAULT_THRESHOLD_PX: dict[str, float] = {"gt": 0.1, "dis": 1.0}
+# flow's static pixels lie within 1e-6 px of their lines, DIS's within ~0.7 px (p90), the
+# camera network's ("model") taken as DIS's; what ``flowviz extract`` and the app's
+# ``POST /api/extract`` use
+DEFAULT_THRESHOLD_PX: dict[str, float] = {"gt": 0.1, "dis": 1.0, "model": 1.0}
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,7 @@ from flowcore.camera.train_config import CameraTrainConfig, save_camera_train_co
 from flowcore.camera.train_data import CameraPairSource
 from flowcore.errors import DegenerateInputError, FlowvizError
 from flowcore.losses.objective import upsample_flow
+from flowcore.losses.proxy import proxy_epe
 from flowcore.losses.warp import border_mask
 from flowcore.train.loop import FINAL, LATEST, LOG, _truncate_log, parameter_sha256
 
@@ -217,25 +218,6 @@ def _finite_grads(*modules: torch.nn.Module) -> bool:
         for m in modules
         for p in m.parameters()
     )
-
-
-def proxy_epe(flows: list[torch.Tensor], target: torch.Tensor, weight: torch.Tensor, pyramid):
-    """(loss, per-level EPE in image px): ``flows`` finest first, each (B, 2, h, w) in
-    image pixels; target (B, 2, H, W) px; weight (B, 1, H, W) in [0, 1] (stage 0)."""
-    H, W = target.shape[-2:]
-    total = target.new_zeros(())
-    epes = []
-    for level, flow in enumerate(flows):
-        w_level = pyramid[level] if level < len(pyramid) else 0.0
-        h, w = flow.shape[-2:]
-        stride = flow.new_tensor([W / w, H / h]).view(1, 2, 1, 1)
-        t = torch.nn.functional.adaptive_avg_pool2d(target, (h, w))
-        m = (torch.nn.functional.adaptive_avg_pool2d(weight, (h, w)) > 0.999).float()
-        epe = ((flow - t) / stride).norm(dim=1, keepdim=True)
-        val = (epe * m).sum() / m.sum().clamp_min(1.0)
-        epes.append(val * stride[0, 0, 0, 0])  # in image pixels
-        total = total + w_level * val
-    return total, epes
 
 
 def _proxy_loss(config, frontend, img1, img2, targets):

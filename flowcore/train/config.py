@@ -128,6 +128,40 @@ class ScheduleConfig:
 
 
 @dataclass(frozen=True)
+class ProxyConfig:
+    """Not in the paper: a warm start on a classical flow (:mod:`flowcore.losses.proxy`).
+
+    The first ``steps`` steps regress OpenCV's ``method`` flow ("farneback" or "dis", the
+    baselines of :mod:`flowcore.eval.baselines`, on the max-height layer) of the same
+    augmented, cropped pair at Adam ``lr``, on the occupied cells where it is
+    forward-backward consistent; the paper's objective takes over after. The classical
+    flow is computed on the window plus ``margin_cells`` on every side (clamped to the
+    grid), so that its own border effects stay outside the window. "none": off.
+    """
+
+    method: str = "none"
+    steps: int = 0
+    lr: float = 1e-3
+    margin_cells: int = 24
+
+    def __post_init__(self) -> None:
+        if self.method not in ("none", "farneback", "dis"):
+            raise ValueError(f"proxy.method must be none, farneback or dis, got {self.method!r}")
+        for name in ("steps", "margin_cells"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"proxy.{name} must be an int >= 0, got {v!r}")
+        if self.method == "none" and self.steps:
+            raise ValueError("proxy.steps > 0 needs a proxy.method (farneback or dis)")
+        if not self.lr > 0:
+            raise ValueError(f"proxy.lr must be > 0, got {self.lr!r}")
+
+    @property
+    def enabled(self) -> bool:
+        return self.method != "none" and self.steps > 0
+
+
+@dataclass(frozen=True)
 class RunConfig:
     seed: int = 0
     log_every: int = 1
@@ -162,6 +196,7 @@ class TrainConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
     run: RunConfig = field(default_factory=RunConfig)
+    proxy: ProxyConfig = field(default_factory=ProxyConfig)
 
 
 def load_train_config(path: str | Path) -> TrainConfig:

@@ -1,5 +1,8 @@
 """Training pairs: (frame i, frame i+1) of the twin sequences, gridded and augmented.
 
+With a proxy (:class:`flowcore.train.config.ProxyConfig`) a sample also carries the
+classical flow of its window both ways and its weights (:meth:`PairSource.proxy_window`).
+
 Which pairs a step sees is a function of (seed, step, rank) only: the global sample
 position ``p = (step * world_size + rank) * batch_size + k`` indexes into epoch
 ``p // n``'s permutation of the ``n`` pairs (one permutation per epoch, seeded), so ranks
@@ -19,7 +22,7 @@ from flowcore.frame import Sequence
 from flowcore.grid import GridConfig, compute_grid, normalise_layers
 from flowcore.grid.spec import GridSpec
 from flowcore.train.augment import PairAugmentation, rotate_points, sample_augmentation, shift_grid
-from flowcore.train.config import AugmentConfig, DataConfig
+from flowcore.train.config import AugmentConfig, DataConfig, ProxyConfig
 
 
 class PairSource:
@@ -34,8 +37,10 @@ class PairSource:
         grid_config: GridConfig = GridConfig(),
         sequences: Seq[Sequence] | None = None,
         cache_frames: int = 64,
+        proxy: ProxyConfig = ProxyConfig(),
     ):
         self.spec, self.augment, self.grid_config = spec, augment, grid_config
+        self.proxy = proxy
         self.crop_cells = data.crop_cells
         if self.crop_cells is not None and self.crop_cells > min(spec.shape):
             raise ValueError(
@@ -76,9 +81,16 @@ class PairSource:
         return pts
 
     def sample(
-        self, pair: int, aug: PairAugmentation, *, crop_origin: tuple[int, int] | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Normalised layers (C,H,W) of both frames and their occupancy (1,H,W).
+        self,
+        pair: int,
+        aug: PairAugmentation,
+        *,
+        crop_origin: tuple[int, int] | None = None,
+        with_proxy: bool = False,
+    ) -> tuple[np.ndarray, ...]:
+        """Normalised layers (C,H,W) of both frames and their occupancy (1,H,W); with
+        ``with_proxy`` also the proxy flows fw, bw (2,H,W) cells and weights (1,H,W)
+        (:meth:`proxy_window`).
 
         With ``crop_origin`` (row, col) the window [row, row + crop_cells) x [col, col +
         crop_cells) of both frames' grids, so H = W = crop_cells.
@@ -91,22 +103,71 @@ class PairSource:
             aug.shift_rows + aug.relative_shift_rows,
             aug.shift_cols + aug.relative_shift_cols,
         )
+        images = []
         for idx, yaw, rows, cols in ((i, aug.yaw_rad, aug.shift_rows, aug.shift_cols), second):
             grid = compute_grid(
                 rotate_points(self.points(k, idx), yaw), self.spec, config=self.grid_config
             )
             x = shift_grid(normalise_layers(grid), rows, cols)
+            if with_proxy:
+                from flowcore.eval.baselines import layer_image_u8
+
+                images.append(shift_grid(layer_image_u8(grid)[None], rows, cols)[0])
             if crop_origin is not None:
                 r0, c0 = crop_origin
                 x = np.ascontiguousarray(x[:, r0 : r0 + self.crop_cells, c0 : c0 + self.crop_cells])
             out.append((x, (x[:1] > 0).astype(np.float32)))
         (x1, o1), (x2, o2) = out
-        return x1, x2, o1, o2
+        if not with_proxy:
+            return x1, x2, o1, o2
+        return (x1, x2, o1, o2, *self.proxy_window(*images, crop_origin, o1, o2))
+
+    def proxy_window(self, image_1, image_2, crop_origin, occ_1, occ_2):
+        """The classical flow (``proxy.method``) of two (H, W) uint8 max-height images in
+        the window at ``crop_origin`` (None: whole grid), computed on the window plus
+        ``proxy.margin_cells`` (clamped) and cut to it: fw, bw (2, h, w) float32 cells and
+        weights w_fw, w_bw (1, h, w): forward-backward consistent (UnFlow's thresholds),
+        landing inside the computed area, on an occupied cell of their own frame."""
+        import cv2
+
+        from flowcore.losses.occlusion import occlusion_mask
+        from flowcore.losses.warp import border_mask
+
+        H, W = image_1.shape
+        n = self.crop_cells
+        r0, c0 = crop_origin if crop_origin is not None else (0, 0)
+        h, w = (n, n) if crop_origin is not None else (H, W)
+        m = self.proxy.margin_cells
+        R0, C0, R1, C1 = max(0, r0 - m), max(0, c0 - m), min(H, r0 + h + m), min(W, c0 + w + m)
+        a, b = image_1[R0:R1, C0:C1], image_2[R0:R1, C0:C1]
+        if self.proxy.method == "farneback":
+            calc = lambda p, q: cv2.calcOpticalFlowFarneback(p, q, None, 0.5, 4, 21, 5, 7, 1.5, 0)  # noqa: E731
+        else:
+            dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+            calc = lambda p, q: dis.calc(p, q, None)  # noqa: E731
+        fw = torch.from_numpy(np.ascontiguousarray(calc(a, b).transpose(2, 0, 1)))[None]
+        bw = torch.from_numpy(np.ascontiguousarray(calc(b, a).transpose(2, 0, 1)))[None]
+        w_fw = (occlusion_mask(fw, bw) * border_mask(fw))[0]
+        w_bw = (occlusion_mask(bw, fw) * border_mask(bw))[0]
+        win = (slice(None), slice(r0 - R0, r0 - R0 + h), slice(c0 - C0, c0 - C0 + w))
+        out = [t[0][win].numpy().astype(np.float32) for t in (fw, bw)]
+        out += [
+            (wt[win].numpy() * occ).astype(np.float32) for wt, occ in ((w_fw, occ_1), (w_bw, occ_2))
+        ]
+        return tuple(out)
 
     def batch(
-        self, step: int, *, batch_size: int, rank: int = 0, world_size: int = 1, seed: int = 0
+        self,
+        step: int,
+        *,
+        batch_size: int,
+        rank: int = 0,
+        world_size: int = 1,
+        seed: int = 0,
+        with_proxy: bool = False,
     ):
-        """(g1, g2) (B, C, H, W) and occupancies (B, 1, H, W) of this step and rank."""
+        """(g1, g2) (B, C, H, W) and occupancies (B, 1, H, W) of this step and rank; with
+        ``with_proxy`` then the proxy fw, bw (B, 2, H, W) and weights (B, 1, H, W)."""
         items = []
         for k in range(batch_size):
             position = (step * world_size + rank) * batch_size + k
@@ -119,7 +180,11 @@ class PairSource:
                     int(rng.integers(0, h - self.crop_cells + 1)),
                     int(rng.integers(0, w - self.crop_cells + 1)),
                 )
-            items.append(self.sample(self.pair_index(position, seed), aug, crop_origin=origin))
+            items.append(
+                self.sample(
+                    self.pair_index(position, seed), aug, crop_origin=origin, with_proxy=with_proxy
+                )
+            )
         return tuple(torch.from_numpy(np.stack(parts)) for parts in zip(*items, strict=False))
 
 

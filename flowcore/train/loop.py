@@ -96,7 +96,9 @@ def _train(
     if config.run.num_threads > 0:
         torch.set_num_threads(config.run.num_threads)
     torch.manual_seed(config.run.seed)  # identical initial weights on every rank
-    source = source or PairSource(config.data, config.grid, augment=config.augment)
+    source = source or PairSource(
+        config.data, config.grid, augment=config.augment, proxy=config.proxy
+    )
     total = total_steps_for(config, len(source), info.world_size, steps)
     # The loss sees the training window. Its rigid fit is a full SE(2), so a window off
     # the sensor's centre changes only where t is expressed, never the motion flow.
@@ -153,7 +155,8 @@ def _train(
     for step in range(start, end):
         t0 = time.perf_counter()
         frac = step / max(1, total)
-        lr = config.schedule.lr_at(frac)
+        in_proxy = config.proxy.enabled and step < config.proxy.steps
+        lr = config.proxy.lr if in_proxy else config.schedule.lr_at(frac)
         for g in opt.param_groups:
             g["lr"] = lr
         sigma = config.blur.sigma_at(frac)
@@ -163,22 +166,26 @@ def _train(
             rank=info.rank,
             world_size=info.world_size,
             seed=config.run.seed,
+            with_proxy=in_proxy,
         )
-        g1, g2, occ1, occ2 = (t.to(dev) for t in batch)
+        g1, g2, occ1, occ2 = (t.to(dev) for t in batch[:4])
         g1b, g2b = blur_layers(g1, sigma), blur_layers(g2, sigma)
         net.train()
         flows_fw = net(g1b, g2b)
         flows_bw = net(g2b, g1b)
-        result = compute_losses(
-            g1b,
-            g2b,
-            flows_fw,
-            flows_bw,
-            occupancy_1=occ1,
-            occupancy_2=occ2,
-            config=config.loss,
-            spec=loss_spec,
-        )
+        if in_proxy:
+            result = _proxy_result(flows_fw, flows_bw, [t.to(dev) for t in batch[4:]], config)
+        else:
+            result = compute_losses(
+                g1b,
+                g2b,
+                flows_fw,
+                flows_bw,
+                occupancy_1=occ1,
+                occupancy_2=occ2,
+                config=config.loss,
+                spec=loss_spec,
+            )
         opt.zero_grad(set_to_none=True)
         if not _all_finite(result.total, info):
             skipped += 1  # a non-finite loss never reaches the weights
@@ -239,6 +246,29 @@ def _train(
     return TrainSummary(
         out_dir, end - start, total, final, last_terms, initial_sha, parameter_sha256(model)
     )
+
+
+@dataclass(frozen=True)
+class _ProxyResult:
+    total: torch.Tensor
+    terms: dict[str, torch.Tensor]
+
+
+def _proxy_result(flows_fw, flows_bw, targets, config: TrainConfig) -> _ProxyResult:
+    """The proxy warm start's loss (:class:`flowcore.train.config.ProxyConfig`): both
+    directions' multi-scale EPE in cells (:func:`flowcore.losses.proxy.proxy_epe`)."""
+    from flowcore.losses.proxy import proxy_epe
+
+    fw_t, bw_t, w_fw, w_bw = targets
+    pyramid = config.loss.pyramid_weights
+    loss_fw, epe_fw = proxy_epe(flows_fw, fw_t, w_fw, pyramid, blocks="weighted")
+    loss_bw, epe_bw = proxy_epe(flows_bw, bw_t, w_bw, pyramid, blocks="weighted")
+    terms = {
+        "proxy": (loss_fw + loss_bw).detach(),
+        "proxy_epe_cells": ((epe_fw[0] + epe_bw[0]) / 2).detach(),
+        "proxy_weight_mean": w_fw.mean().detach(),
+    }
+    return _ProxyResult(loss_fw + loss_bw, terms)
 
 
 def _truncate_log(path: Path, *, keep_below: int) -> None:

@@ -106,11 +106,31 @@ def test_cli_camera_dis_flow_runs_and_scores(capsys, tmp_path):
     assert res["levels"][0]["gt_iou"] > 0.8 and res["levels"][0]["rot_err_deg"] < 1.0
 
 
-def test_cli_camera_model_flow_has_no_checkpoint_yet(capsys, tmp_path):
+def test_cli_camera_model_flow_takes_the_shipped_camera_networks(capsys, tmp_path):
+    from flowcore.camera.network import default_camera_checkpoint_path
+
+    args = ["--seq", "09", "--frame", str(FRAME), "--modality", "camera", "--depth", "2"]
+    rc, out, err = _run(capsys, *args, "--flow", "model", "--out", str(tmp_path), "--json")
+    assert rc == 0, err
+    res = json.loads(out)
+    assert res["flow"] == "model" and res["checkpoint"] == str(default_camera_checkpoint_path())
+    assert res["config"]["inlier_threshold_px"] == 1.0
+    assert "model flow" in res["image"]["weights"]
+    # level 0 is the ego motion: most of the static pixels, the rotation within a degree
+    assert res["levels"][0]["gt_iou"] > 0.5 and res["levels"][0]["rot_err_deg"] < 1.0
+
+
+def test_cli_camera_checkpoint_must_be_a_camera_one(capsys, tmp_path):
+    from flowcore.train.default import default_checkpoint_path
+
     args = ["--seq", "09", "--frame", "5", "--modality", "camera", "--flow", "model"]
-    rc, out, err = _run(capsys, *args, "--out", str(tmp_path))
+    rc, out, err = _run(
+        capsys, *args, "--checkpoint", str(default_checkpoint_path()), "--out", str(tmp_path)
+    )
     assert rc == 2 and out == "" and err.count("\n") == 1
-    assert "no camera checkpoint yet" in err
+    assert "not a camera checkpoint" in err
+    rc, out, err = _run(capsys, *args[:-2], "--flow", "dis", "--checkpoint", "x.pt")
+    assert rc == 2 and "--checkpoint is for --flow model" in err
 
 
 def test_cli_camera_text_output(capsys, tmp_path):

@@ -15,7 +15,7 @@ from flowcore.camera.network import (
     network_flows,
     save_camera_checkpoint,
 )
-from flowcore.camera.train import proxy_epe, reference_masks, train_camera
+from flowcore.camera.train import reference_masks, train_camera
 from flowcore.camera.train_config import (
     CameraDataConfig,
     CameraScheduleConfig,
@@ -24,6 +24,7 @@ from flowcore.camera.train_config import (
 )
 from flowcore.camera.train_data import CameraPairSource
 from flowcore.errors import DataFormatError
+from flowcore.losses.proxy import proxy_epe
 from flowcore.train.checkpoint import CheckpointError
 from flowcore.train.config import RunConfig
 
