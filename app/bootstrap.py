@@ -3,6 +3,11 @@
 With no ``--checkpoint`` the shipped checkpoint is loaded; a build that ships none falls
 back to untrained (seeded) weights with a warning on stderr and in the UI, so the app
 still starts and every view still renders.
+
+The camera network (the camera flow ``model``, :mod:`flowcore.camera.network`) is loaded
+once here too: ``--camera-checkpoint`` must load (a bad file stops the start-up); without
+it the shipped ``camera.pt`` is taken when the build ships one, else the server has no
+camera network and the camera views and extraction offer ``dis`` and ``gt`` only.
 """
 
 from __future__ import annotations
@@ -14,6 +19,12 @@ from app.catalogue import Catalogue, Opener, default_opener, normalise_seq_id
 from app.config import ServeConfig
 from app.model_store import ModelOrigin, ModelStore
 from app.state import AppState
+from flowcore.camera.network import (
+    CameraNetwork,
+    default_camera_checkpoint_path,
+    load_camera_checkpoint,
+    load_default_camera_network,
+)
 from flowcore.errors import FlowvizError
 from flowcore.model.precision import resolve_precision
 from flowcore.pipeline import FlowPipeline
@@ -33,17 +44,41 @@ def load_pipeline(config: ServeConfig) -> tuple[FlowPipeline, ModelOrigin]:
         return FlowPipeline.untrained(), ModelOrigin(None, untrained=True, note=note)
 
 
+def load_camera_network(config: ServeConfig) -> CameraNetwork | None:
+    """The camera network for ``config.camera_checkpoint`` (errors propagate: an explicit
+    file must load); None: the shipped one, or no camera network when the build ships none."""
+    if config.camera_checkpoint is not None:
+        return load_camera_checkpoint(config.camera_checkpoint)[0]
+    try:
+        default_camera_checkpoint_path()
+    except FlowvizError:
+        print(
+            "flowviz serve: no shipped camera checkpoint (camera.pt) and no --camera-checkpoint: "
+            "camera flows dis and gt only",
+            file=sys.stderr,
+        )
+        return None
+    return load_default_camera_network()  # a shipped file that does not load: an error
+
+
+FROM_CONFIG = object()  # build_state's camera_network default: load what config names
+
+
 def build_state(
     config: ServeConfig,
     *,
     pipeline: FlowPipeline | None = None,
     origin: ModelOrigin | None = None,
     opener: Opener = default_opener,
+    camera_network: CameraNetwork | None | object = FROM_CONFIG,
 ) -> AppState:
-    """The state for ``config``; pass ``pipeline`` (and ``opener``) to serve something else (tests)."""
+    """The state for ``config``; pass ``pipeline`` (and ``opener``) to serve something else
+    (tests), ``camera_network`` (a network or None: none) to skip loading the configured one."""
     if pipeline is None:
         pipeline, origin = load_pipeline(config)
         pipeline = replace(pipeline, bf16_autocast=resolve_precision(config.precision))
+    if camera_network is FROM_CONFIG:
+        camera_network = load_camera_network(config)
     origin = origin or ModelOrigin(
         pipeline.checkpoint_path, untrained=pipeline.checkpoint_path is None
     )
@@ -51,5 +86,10 @@ def build_state(
     store = ModelStore(pipeline.model, pipeline.model_config, origin, save_dir=config.save_dir)
     seq = normalise_seq_id(config.seq)  # Catalogue.for_serve always lists it
     return AppState(
-        catalogue=catalogue, pipeline=pipeline, model_store=store, config=config, seq=seq
+        catalogue=catalogue,
+        pipeline=pipeline,
+        model_store=store,
+        config=config,
+        seq=seq,
+        camera_network=camera_network,
     )

@@ -8,21 +8,28 @@ Frame i's camera views are the pair (i-1, i), as the grid views are (frame 0 has
   :func:`flowcore.viz.flow_to_rgb` (hue = direction, value = magnitude) with ONE fixed
   scale for every camera frame, :data:`CAMERA_FLOW_FULL_SCALE_PX` px at full value (as the
   figures of docs/camera.md);
-- ``reference_mask``: the 8-point reference mask m_ref in [0, 1] (white = 1 = on its
-  epipolar line) at frame i-1's pixels;
-- ``motion_mask``: the camera pipeline's static mask, the pixels its five-point odometry
-  uses: weighted pixels (finite ground-truth flow; for DIS the forward-backward consistent
-  ones inside the image) with m_ref >= 0.5 (white = static, black = moving or unweighted);
-  :mod:`flowcore.camera.static_mask`. No learned motion mask: no camera backend is trained.
+- ``reference_mask``: the 8-point reference mask m_ref in [0, 1] of that flow (white = 1 =
+  on its epipolar line) at frame i-1's pixels, :mod:`flowcore.camera.static_mask`;
+- ``motion_mask``: the static mask, the pixels the camera odometry takes as the static
+  world (white = static, black = moving or unweighted): weighted pixels (finite
+  ground-truth flow; for DIS and the network the forward-backward consistent ones inside
+  the image) where the mask is >= 0.5. For ``gt`` and ``dis`` the mask is m_ref (the
+  geometric pipeline); for ``model`` it is the LEARNED motion mask of the camera backend
+  (:func:`flowcore.camera.network.backend_motion` on the frontend's flow and its m_ref),
+  as :mod:`flowcore.eval.camera_runner` uses it.
 
-The flow is OpenCV DIS (``flow="dis"``, the default) or the twin's ground truth
-(``flow="gt"``; a :class:`~flowcore.errors.FlowvizError`, 422, elsewhere). One
-:class:`CameraEntry` per (sequence, frame, flow) is kept in an LRU cache of its own
-(:class:`app.cache.LruCache`; camera views do not depend on the model or the loss weights,
-so they survive a finetune); the image costs only frame i's image, the other views the
-pair's flow and masks, computed once per entry under the entry's lock (never the state's).
-On the twin an image not yet cached is rendered (~230 ms at 621 x 188), DIS both ways
-takes ~50 ms and the masks ~30 ms.
+The flow (``?flow=``) is the camera network's frontend (``model``: the server's camera
+network, :attr:`app.state.AppState.camera_network`; the default when one is loaded, a
+:class:`~flowcore.errors.FlowvizError`, 422, when none is), OpenCV DIS (``dis``, the
+default without a camera network) or the twin's ground truth (``gt``; a FlowvizError, 422,
+elsewhere). One :class:`CameraEntry` per (sequence, frame, flow) is kept in an LRU cache of
+its own (:class:`app.cache.LruCache`; camera views do not depend on the grid model or the
+loss weights, so they survive a finetune, and the camera network never changes while the
+server runs); the image costs only frame i's image, the other views the pair's flow and
+masks, computed once per entry under the entry's lock (never the state's; the camera
+network runs under the state's compute gate, one network at a time). On the twin an image
+not yet cached is rendered (~230 ms at 621 x 188), DIS both ways takes ~50 ms, the masks
+~30 ms, the network (width 0.5) both ways ~150 ms and its backend ~30 ms on one core.
 """
 
 from __future__ import annotations
@@ -39,15 +46,22 @@ from app.results import Renderings, result_nbytes
 from flowcore.camera.flows import CameraPairFlow, camera_pair_flow
 from flowcore.camera.pair import camera_gt_of
 from flowcore.camera.static_mask import static_mask
+from flowcore.errors import FlowvizError
 from flowcore.viz import encode_png, flow_to_rgb, mask_to_rgb
 
 if TYPE_CHECKING:
     from app.state import AppState
 
 CAMERA_VIEWS: tuple[str, ...] = ("image", "optical_flow", "reference_mask", "motion_mask")
-CameraFlow = Literal["dis", "gt"]
+CameraFlow = Literal["model", "dis", "gt"]
 CAMERA_FLOW_FULL_SCALE_PX = 40.0
 CAMERA_CACHE = CacheLimits(max_entries=16, max_mb=128.0)  # an entry is ~4-6 MB at 621 x 188
+
+
+NO_CAMERA_NETWORK = (
+    "camera flow 'model': this server has no camera network (the build ships no camera.pt; "
+    "start flowviz serve with --camera-checkpoint CKPT); use flow 'dis' or 'gt'"
+)
 
 
 class NoCamera(LookupError):
@@ -66,7 +80,8 @@ class CameraPairArrays:
     """One pair's flow and masks, all at frame i-1's pixels (H, W of the images).
 
     flow: (2, H, W) float32 px; weights: (H, W) float32; reference: (H, W) float32 m_ref;
-    static: (H, W) bool (the ``motion_mask`` view).
+    static: (H, W) bool (the ``motion_mask`` view); motion: (H, W) float32 the backend's
+    learned mask in (0, 1) (1 = static) for the ``model`` flow, else None.
     """
 
     flow: np.ndarray
@@ -74,6 +89,7 @@ class CameraPairArrays:
     reference: np.ndarray
     static: np.ndarray
     source: str
+    motion: np.ndarray | None = None
 
     def pair_flow(self) -> CameraPairFlow:
         return CameraPairFlow(self.flow, self.weights, self.source)
@@ -97,6 +113,29 @@ class CameraStore:
         self._cache: LruCache[CameraEntry] = LruCache(limits, CameraEntry.nbytes)
         self._has_camera: dict[str, bool] = {}
 
+    @property
+    def has_network(self) -> bool:
+        """Whether the server has a camera network (the flow ``model``)."""
+        return self._state.camera_network is not None
+
+    @property
+    def flow_sources(self) -> tuple[str, ...]:
+        """The camera flows this server can compute, the default first: model (with a
+        camera network), dis, gt (the twin only)."""
+        return ("model", "dis", "gt") if self.has_network else ("dis", "gt")
+
+    @property
+    def default_flow(self) -> str:
+        """model with a camera network, else dis."""
+        return self.flow_sources[0]
+
+    def flows(self, seq: str) -> list[str]:
+        """The camera flows of ``seq``'s views, the default first ([] without images)."""
+        if not self.has_camera(seq):
+            return []
+        has_gt = hasattr(self._state.sequence(seq), "camera_gt")
+        return [f for f in self.flow_sources if f != "gt" or has_gt]
+
     def has_camera(self, seq: str) -> bool:
         """Whether ``seq``'s frames come with a camera image and its calibration (frame 0
         decides; nothing is rendered)."""
@@ -113,9 +152,10 @@ class CameraStore:
                 self._has_camera[seq] = hit
         return hit
 
-    def entry(self, seq: str, index: int, flow: str) -> CameraEntry:
-        """The entry of frame ``index`` (pair (index-1, index)); raises UnknownSequence,
-        FrameOutOfRange, NoPair (frame 0) or NoCamera."""
+    def entry(self, seq: str, index: int, flow: str | None = None) -> CameraEntry:
+        """The entry of frame ``index`` (pair (index-1, index)) with ``flow`` (None: the
+        default); raises UnknownSequence, FrameOutOfRange, NoPair (frame 0), NoCamera or
+        FlowvizError (flow model without a camera network)."""
         from app.state import NoPair
 
         self._state.check_frame(seq, index)
@@ -125,6 +165,9 @@ class CameraStore:
             )
         if not self.has_camera(seq):
             raise NoCamera(f"sequence {seq!r} has no camera images (image_2 and P2)")
+        flow = self.default_flow if flow is None else flow
+        if flow == "model" and not self.has_network:
+            raise FlowvizError(NO_CAMERA_NETWORK)
         key = CameraKey(seq, index, flow)
         with self._lock:
             hit = self._cache.get(key)
@@ -142,7 +185,8 @@ class CameraStore:
         return value
 
     def arrays(self, entry: CameraEntry) -> CameraPairArrays:
-        """The pair's flow and masks, computed once (FlowvizError: gt flow off the twin)."""
+        """The pair's flow and masks, computed once (FlowvizError: gt flow off the twin, a
+        flow no epipolar geometry fits)."""
         with entry.lock:
             if entry.arrays is None:
                 entry.arrays = self._compute(entry.key)
@@ -157,23 +201,45 @@ class CameraStore:
     def _compute(self, key: CameraKey) -> CameraPairArrays:
         st = self._state
         f1, f2 = st.frame(key.seq, key.index - 1), st.frame(key.seq, key.index)
+        pair = (f1.index, f2.index)
+        if key.flow == "model":
+            return self._compute_model(f1.image_2, f2.image_2, pair)
         gt = camera_gt_of(st.sequence(key.seq), f1.index) if key.flow == "gt" else None
         images = (None, None) if key.flow == "gt" else (f1.image_2, f2.image_2)
-        flow = camera_pair_flow(key.flow, *images, gt, pair=(f1.index, f2.index))
+        flow = camera_pair_flow(key.flow, *images, gt, pair=pair)
         mask = static_mask(flow)
         return CameraPairArrays(flow.flow, flow.weights, mask.reference, mask.static, flow.source)
 
-    def view_rgb(self, seq: str, index: int, view: str, *, flow: str = "dis") -> np.ndarray:
-        """(H, W, 3) uint8 of one camera view (a member of :data:`CAMERA_VIEWS`)."""
+    def _compute_model(self, image_1, image_2, pair: tuple[int, int]) -> CameraPairArrays:
+        """The frontend's flow, its m_ref and the backend's learned mask (module docstring)."""
+        from flowcore.camera.network import backend_motion
+
+        net = self._state.camera_network
+        if net is None:
+            raise FlowvizError(NO_CAMERA_NETWORK)
+        with self._state.compute_gate:
+            flow = camera_pair_flow("model", image_1, image_2, None, pair=pair, network=net)
+        mask = static_mask(flow)
+        with self._state.compute_gate:
+            out = backend_motion(net, image_1, image_2, flow.flow, mask.reference)
+        motion = np.ascontiguousarray(out.motion_mask[0, 0].numpy(), dtype=np.float32)
+        static = (np.asarray(flow.weights) > 0) & (motion >= 0.5)
+        return CameraPairArrays(flow.flow, flow.weights, mask.reference, static, "model", motion)
+
+    def view_rgb(self, seq: str, index: int, view: str, *, flow: str | None = None) -> np.ndarray:
+        """(H, W, 3) uint8 of one camera view (a member of :data:`CAMERA_VIEWS`); ``flow``
+        None: the default."""
         if view not in CAMERA_VIEWS:
             raise ValueError(f"unknown camera view {view!r}")
         entry = self.entry(seq, index, flow)
         return self.rendered(entry, f"rgb:{view}", lambda: self._render(entry, view))
 
-    def view_png(self, seq: str, index: int, view: str, *, flow: str = "dis") -> bytes:
+    def view_png(self, seq: str, index: int, view: str, *, flow: str | None = None) -> bytes:
         entry = self.entry(seq, index, flow)
         return self.rendered(
-            entry, f"png:{view}", lambda: encode_png(self.view_rgb(seq, index, view, flow=flow))
+            entry,
+            f"png:{view}",
+            lambda: encode_png(self.view_rgb(seq, index, view, flow=entry.key.flow)),
         )
 
     def _render(self, entry: CameraEntry, view: str) -> np.ndarray:

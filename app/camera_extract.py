@@ -1,11 +1,11 @@
 """``POST /api/extract`` with ``modality: camera``: the recursive extraction of a camera pair.
 
-The flow is the one of the pair's camera views (:mod:`app.camera`: DIS or the twin's
-ground truth, computed once per pair and flow source), the extraction
-:func:`flowcore.camera.pair.extract_camera_pair` (five-point levels, level 0 the ego
-motion, docs/camera_pipeline.md) with the thresholds of ``flowviz extract --modality
-camera`` (:data:`flowcore.camera.extract.DEFAULT_THRESHOLD_PX`: 0.1 px for gt, 1.0 px for
-dis). The record (JSON) and the levels PNG (on frame i-1's image pixels, level 0 grey,
+The flow is the one of the pair's camera views (:mod:`app.camera`: the server's camera
+network's frontend, DIS or the twin's ground truth, computed once per pair and flow
+source), the extraction :func:`flowcore.camera.pair.extract_camera_pair` (five-point
+levels, level 0 the ego motion, docs/camera_pipeline.md) with the thresholds of ``flowviz
+extract --modality camera`` (:data:`flowcore.camera.extract.DEFAULT_THRESHOLD_PX`: 0.1 px
+for gt, 1.0 px for dis and model). The record (JSON) and the levels PNG (on frame i-1's image pixels, level 0 grey,
 each moving level its colour) are memoised on the camera entry by depth.
 """
 
@@ -38,8 +38,8 @@ def camera_extraction(
     state: AppState, seq: str, frame: int, *, flow: str, depth: int
 ) -> CameraExtractionViews:
     """The extraction of the pair (frame-1, frame). Raises like
-    :meth:`app.camera.CameraStore.entry` and FlowvizError (gt flow off the twin, no motion
-    fits the pixels)."""
+    :meth:`app.camera.CameraStore.entry` and FlowvizError (gt flow off the twin, model flow
+    without a camera network, no motion fits the pixels)."""
     store = state.camera
     entry = store.entry(seq, frame, flow)
     made: dict = {}

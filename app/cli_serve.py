@@ -1,5 +1,6 @@
-"""``flowviz serve --seq 09 [--data KITTI_ROOT] [--checkpoint CKPT] [--host 127.0.0.1]
-[--port 8000] [--viser-port 8080]`` (DESIGN.md command-line contract)."""
+"""``flowviz serve --seq 09 [--data KITTI_ROOT] [--checkpoint CKPT] [--camera-checkpoint
+CKPT] [--host 127.0.0.1] [--port 8000] [--viser-port 8080]`` (DESIGN.md command-line
+contract)."""
 
 from __future__ import annotations
 
@@ -25,6 +26,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="CKPT",
         help="model checkpoint (default: shipped)",
+    )
+    p.add_argument(
+        "--camera-checkpoint",
+        type=Path,
+        default=None,
+        metavar="CKPT",
+        help="camera network checkpoint behind the camera flow 'model' (default: the shipped "
+        "camera.pt when this build ships one, else no camera network)",
     )
     p.add_argument(
         "--host",
@@ -64,10 +73,17 @@ def run(args: argparse.Namespace) -> int:
     if args.port == args.viser_port:
         print(f"flowviz serve: --port and --viser-port are both {args.port}", file=sys.stderr)
         return 2
+    if args.camera_checkpoint is not None and not args.camera_checkpoint.is_file():
+        print(
+            f"flowviz serve: --camera-checkpoint {args.camera_checkpoint}: no such file",
+            file=sys.stderr,
+        )
+        return 2
     config = ServeConfig(
         seq=seq,
         data_root=args.data,
         checkpoint=args.checkpoint,
+        camera_checkpoint=args.camera_checkpoint,
         host=args.host,
         port=args.port,
         viser_port=args.viser_port,
@@ -82,5 +98,5 @@ def run(args: argparse.Namespace) -> int:
     print(f"flowviz serve: loading sequence {seq} and the model ...", file=sys.stderr)
     state = build_state(
         config
-    )  # FlowvizError (bad root, bad checkpoint) -> one-line message, exit 2
+    )  # FlowvizError (bad root, bad checkpoint, bad camera checkpoint) -> one-line message, exit 2
     return serve(state, config)

@@ -34,6 +34,9 @@ class ServeConfig:
         data_root: KITTI odometry or tracking root; None serves the synthetic twin.
         checkpoint: model checkpoint; None takes the shipped one (untrained weights, with a
             warning, when this build ships none).
+        camera_checkpoint: camera checkpoint (frontend + backend, paper Sec. IV) behind the
+            camera flow ``model``; None takes the shipped ``camera.pt`` when this build
+            ships one, else the server has no camera network (camera flows dis and gt only).
         host, port: where uvicorn listens (REST API and the page).
         viser_port: where the viser viewer listens (same host).
         cache: result cache bounds.
@@ -47,6 +50,7 @@ class ServeConfig:
     seq: str = "09"
     data_root: Path | None = None
     checkpoint: Path | None = None
+    camera_checkpoint: Path | None = None
     host: str = "127.0.0.1"
     port: int = 8000
     viser_port: int = 8080

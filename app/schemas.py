@@ -88,7 +88,9 @@ class SequenceDetail(BaseModel):
         description="GET .../frames/{i}/camera/{view}.png views; empty without camera images"
     )
     camera_flows: list[str] = Field(
-        description="flow sources of the camera views (?flow=): dis; gt on the twin"
+        description="flow sources of the camera views (?flow=), the default first: model "
+        "(only when the server has a camera network), dis, gt (the twin only); empty "
+        "without camera images"
     )
 
 
@@ -248,8 +250,10 @@ class ExtractRequest(Strict):
     )
     flow: ExtractFlow | None = Field(
         default=None,
-        description="model: the served network's flow (grid only: no camera network is "
-        "trained); gt: the twin's ground truth; dis: DIS. Default: model (grid), dis (camera)",
+        description="model: the served network's flow (grid: the grid model; camera: the "
+        "server's camera network, a 422 when it has none); gt: the twin's ground truth; dis: "
+        "DIS. Default: model (grid); camera: model when the server has a camera network "
+        "(GET /api/sequences/{seq} camera_flows lists it first), else dis",
     )
     cells: ExtractCells = Field(
         default="occupied",
@@ -352,10 +356,13 @@ class CameraExtractOut(BaseModel):
     frame: int
     pair: tuple[int, int]
     modality: Literal["camera"]
-    flow: Literal["gt", "dis"]
+    flow: Literal["model", "gt", "dis"]
     cells: None = Field(default=None, description="grid only")
     depth: int
-    model_version: int = Field(description="the served model's version (unused: no camera model)")
+    model_version: int = Field(
+        description="the served grid model's version (camera extractions do not depend on it: "
+        "the camera network never changes while the server runs)"
+    )
     levels: list[CameraExtractLevelOut]
     stopped_early: bool
     stop_reason: str | None

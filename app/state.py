@@ -40,6 +40,7 @@ from app.prefetch import Prefetcher
 from app.results import CachedPair, ResultKey
 from app.trajectory import Track, estimated_track, first_missing, reference_track
 from app.views import render_view
+from flowcore.camera.network import CameraNetwork
 from flowcore.errors import FlowvizError
 from flowcore.frame import Frame, Sequence
 from flowcore.losses import LossConfig
@@ -115,9 +116,12 @@ class AppState:
         model_store: ModelStore,
         config: ServeConfig,
         seq: str | None = None,
+        camera_network: CameraNetwork | None = None,
     ):
         self.lock = threading.RLock()
         self.config = config
+        # the camera flow "model" (loaded once, never finetuned; None: dis and gt only)
+        self.camera_network = camera_network
         self.catalogue = catalogue
         self.model_store = model_store
         self._base_pipeline = pipeline
@@ -164,6 +168,11 @@ class AppState:
                 fn(event)
             except Exception:  # a broken listener must not break the request that changed state
                 log.exception("state listener failed on %s", kind)
+
+    @property
+    def compute_gate(self) -> threading.Lock:
+        """Held while a network runs (the pipeline, the camera network): one at a time."""
+        return self._compute_gate
 
     # -- sequences and frames --------------------------------------------------------------
     def sequence(self, seq: str) -> Sequence:

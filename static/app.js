@@ -7,7 +7,7 @@ const $ = (id) => document.getElementById(id);
 const ui = {
   seq: null, frame: 0, frames: 1, playing: false, version: 0, modelVersion: 0,
   weightsRev: 0, pendingFrame: null, putting: false, jobTimer: null, viewNames: [],
-  cameraViews: [], cameraFlow: "dis",
+  cameraViews: [], cameraFlow: null,  // null: the server's default, camera_flows[0]
 };
 
 async function api(method, url, body) {
@@ -95,20 +95,24 @@ function buildViews(names) {
 }
 
 // Camera views (GET .../camera/{view}.png): frame i's image, the pair's optical flow and
-// masks; only for sequences with camera images (detail.camera_views non-empty).
+// masks; only for sequences with camera images (detail.camera_views non-empty). The flows
+// are detail.camera_flows, the default first: "model" (the server's camera network) only
+// when the server has one, then "dis" and "gt" (the twin only).
 const CAMERA_CAPTIONS = {
   image: "image (frame i)", optical_flow: "optical flow (i-1 → i)",
   reference_mask: "reference mask (white = on its epipolar line)", motion_mask: "static mask (white = static)",
 };
+const cameraCaption = (n) => (n === "motion_mask" && ui.cameraFlow === "model")
+  ? "learned motion mask (white = static)" : (CAMERA_CAPTIONS[n] || n);
 
 function buildCameraViews(detail) {
   ui.cameraViews = detail.camera_views || [];
   $("camera-section").hidden = ui.cameraViews.length === 0;
   const flows = detail.camera_flows || [];
-  if (!flows.includes(ui.cameraFlow)) ui.cameraFlow = flows[0] || "dis";
+  if (!flows.includes(ui.cameraFlow)) ui.cameraFlow = flows[0] || null;  // the default first
   $("camera-flow").innerHTML = flows.map((f) => `<option value="${f}"${f === ui.cameraFlow ? " selected" : ""}>${f}</option>`).join("");
   $("camera-views").innerHTML = ui.cameraViews.map((n) =>
-    `<figure class="view"><img id="camera-${n}" alt="camera ${n}"><figcaption>${CAMERA_CAPTIONS[n] || n}</figcaption></figure>`).join("");
+    `<figure class="view"><img id="camera-${n}" alt="camera ${n}"><figcaption>${cameraCaption(n)}</figcaption></figure>`).join("");
 }
 
 function loadCameraViews(frame) {
@@ -117,8 +121,8 @@ function loadCameraViews(frame) {
   if (frame === 0) return;
   for (const n of ui.cameraViews) {
     const img = $(`camera-${n}`);
-    img.onerror = () => { img.nextElementSibling.textContent = `${CAMERA_CAPTIONS[n] || n}: not available`; };
-    img.nextElementSibling.textContent = CAMERA_CAPTIONS[n] || n;
+    img.onerror = () => { img.nextElementSibling.textContent = `${cameraCaption(n)}: not available`; };
+    img.nextElementSibling.textContent = cameraCaption(n);
     img.src = `/api/sequences/${ui.seq}/frames/${frame}/camera/${n}.png?flow=${ui.cameraFlow}`;
   }
 }

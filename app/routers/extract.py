@@ -13,8 +13,9 @@ version and the pair's cache life; the computation runs under the entry's own lo
 the state's.
 
 ``modality: camera`` runs the camera pipeline's recursive extraction on the optical flow
-of the pair's images (:mod:`app.camera_extract`; flow ``dis``, the default there, or
-``gt`` on the twin; ``model`` is a 422: no camera network is trained). The response has the
+of the pair's images (:mod:`app.camera_extract`; flow ``model``, the server's camera
+network, ``dis`` or ``gt`` on the twin; the default is ``model`` when the server has a
+camera network, else ``dis``; ``model`` without one is a 422). The response has the
 grid's top-level keys (``cells`` null), camera levels (unit t, pixels, epipolar residuals)
 and an ``image`` record; ``mask.png?modality=camera`` is the levels on frame i-1's image
 pixels.
@@ -29,6 +30,7 @@ from typing import Annotated, Literal
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Response
 
+from app.camera import NO_CAMERA_NETWORK
 from app.camera_extract import camera_extraction
 from app.deps import FrameDep, StateDep
 from app.results import CachedPair
@@ -56,14 +58,11 @@ ERRORS = {
     409: {"model": ErrorOut, "description": "frame 0 has no pair"},
     422: {
         "model": ErrorOut,
-        "description": "bad body; gt flow off the twin; camera with model flow; no motion fits",
+        "description": "bad body; gt flow off the twin; camera with model flow and no camera "
+        "network; no motion fits",
     },
 }
 Modality = Literal["grid", "camera"]
-CAMERA_NO_MODEL = (
-    "modality 'camera' with flow 'model': no camera checkpoint yet (no camera network is "
-    "trained); use flow 'dis' or 'gt'"
-)
 
 
 @dataclass(frozen=True)
@@ -117,10 +116,12 @@ def mask_url(seq: str, frame: int, flow: str, cells: str | None, depth: int) -> 
     return f"{base}&modality=camera" if cells is None else f"{base}&cells={cells}"
 
 
-def _camera_flow(flow: str | None) -> str:
-    if flow == "model":
-        raise HTTPException(422, CAMERA_NO_MODEL)
-    return flow or "dis"
+def _camera_flow(state: AppState, flow: str | None) -> str:
+    """The camera flow asked for, or the default (model with a camera network, else dis);
+    model without a camera network is a 422."""
+    if flow == "model" and not state.camera.has_network:
+        raise HTTPException(422, f"modality 'camera' with {NO_CAMERA_NETWORK}")
+    return flow or state.camera.default_flow
 
 
 @router.post(
@@ -142,7 +143,7 @@ def extract(body: ExtractRequest, state: StateDep) -> ExtractOut | CameraExtract
     state.check_frame(seq, frame)  # out of range: 404
     common = {"seq": seq, "frame": frame, "pair": (frame - 1, frame), "depth": body.depth}
     if body.modality == "camera":
-        flow = _camera_flow(body.flow)
+        flow = _camera_flow(state, body.flow)
         views = camera_extraction(state, seq, frame, flow=flow, depth=body.depth)
         return CameraExtractOut(
             **common,
@@ -175,13 +176,14 @@ def extract_mask_png(
     state: StateDep,
     depth: Annotated[int, Query(ge=1, le=EXTRACT_MAX_DEPTH)] = 2,
     flow: Annotated[
-        ExtractFlow | None, Query(description="default: model (grid), dis (camera)")
+        ExtractFlow | None,
+        Query(description="default: model (grid); camera: model with a camera network, else dis"),
     ] = None,
     cells: Annotated[ExtractCells, Query()] = "occupied",
     modality: Annotated[Modality, Query()] = "grid",
 ) -> Response:
     if modality == "camera":
-        f = _camera_flow(flow)
+        f = _camera_flow(state, flow)
         png = camera_extraction(state, frame.seq, frame.index, flow=f, depth=depth).png
     else:
         f = flow or "model"

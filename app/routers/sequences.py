@@ -40,9 +40,5 @@ def sequence_detail(seq: SeqDep, state: StateDep) -> SequenceDetail:
         views=[*flows, *MASK_VIEWS, *LAYER_VIEWS],
         legends=sorted(LEGENDS),
         camera_views=list(CAMERA_VIEWS) if camera else [],
-        camera_flows=(
-            (["dis", "gt"] if hasattr(state.sequence(seq), "camera_gt") else ["dis"])
-            if camera
-            else []
-        ),
+        camera_flows=state.camera.flows(seq),  # default first; model with a camera network
     )

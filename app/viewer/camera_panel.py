@@ -6,7 +6,10 @@ looks at the grid should not pay for every frame it plays. When on, every redraw
 the current frame's ``image``, ``optical_flow``, ``reference_mask`` and ``motion_mask``
 with the chosen flow, shrunk to :data:`CAMERA_THUMB_WIDTH` px wide (memoised on the
 camera entry, as the page's PNGs are); frame 0, a sequence without camera images or
-``gt`` flow off the twin leave the images hidden and say why.
+``gt`` flow off the twin leave the images hidden and say why. The flows offered are the
+server's (:attr:`app.camera.CameraStore.flow_sources`): ``model`` (the camera network,
+then the default; its motion mask is the backend's learned one) only when the server has
+a camera network, ``dis`` (the default without one) and ``gt``.
 """
 
 from __future__ import annotations
@@ -21,12 +24,11 @@ from app.state import AppState, NoPair
 from flowcore.errors import FlowvizError
 
 CAMERA_THUMB_WIDTH = 320
-CAMERA_FLOWS = ("dis", "gt")
 CAPTIONS = {
     "image": "image (frame i)",
     "optical_flow": f"optical flow (frame i-1 -> i, rim {CAMERA_FLOW_FULL_SCALE_PX:g} px)",
     "reference_mask": "reference mask (white = on its epipolar line)",
-    "motion_mask": "static mask m_ref >= 0.5 (white = static)",
+    "motion_mask": "static mask (white = static; the line below says which mask)",
 }
 
 
@@ -37,10 +39,18 @@ def camera_thumbnail(rgb: np.ndarray) -> np.ndarray:
     return cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
 
 
+def motion_mask_source(flow: str) -> str:
+    """What the ``motion_mask`` view of ``flow`` thresholds at 0.5."""
+    return "the camera backend's learned mask" if flow == "model" else "m_ref"
+
+
 class CameraPanel:
-    def __init__(self, gui, *, on_change: Callable[[], None]):
+    def __init__(
+        self, gui, *, on_change: Callable[[], None], flows: tuple[str, ...] = ("dis", "gt")
+    ):
+        """``flows``: the server's camera flows, the default first."""
         self.enabled = gui.add_checkbox("Show camera views", False)
-        self.flow = gui.add_dropdown("Camera flow", CAMERA_FLOWS, initial_value="dis")
+        self.flow = gui.add_dropdown("Camera flow", flows, initial_value=flows[0])
         self.info = gui.add_markdown("*tick the box to show the current frame's camera views*")
         blank = np.zeros((97, CAMERA_THUMB_WIDTH, 3), np.uint8)
         self.images = {
@@ -80,4 +90,7 @@ class CameraPanel:
                 handle.image = thumbs[view]
                 self._shown[view] = thumbs[view]
             handle.visible = True
-        self.info.content = f"pair ({frame - 1}, {frame}) · flow **{flow}**"
+        self.info.content = (
+            f"pair ({frame - 1}, {frame}) · flow **{flow}** · static mask: "
+            f"{motion_mask_source(flow)} >= 0.5"
+        )

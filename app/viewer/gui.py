@@ -118,7 +118,9 @@ class ViewerGui:
                 for name in LAYER_VIEWS:
                     self.images[name] = gui.add_image(blank, label=name, format="jpeg")
             with tabs.add_tab("Camera"):
-                self.camera = CameraPanel(gui, on_change=on_scene_option)
+                self.camera = CameraPanel(
+                    gui, on_change=on_scene_option, flows=state.camera.flow_sources
+                )
         with gui.add_folder("Loss weights"):
             weights = state.loss_weights()
             gui.add_markdown("log10 of each weight; far left = 0 (term off)")

@@ -4,6 +4,9 @@ The sequence is built here (no twin generation): a straight street with two wall
 and one car driving along it, the ego moving 1 m per frame with a slight turn. The
 pipeline is the real FlowPipeline with an untrained FlowNetC at a quarter of the widths on
 a 64 x 64 grid (9.6 m at 0.15 m), so one pair takes a few tens of ms.
+
+The states have no camera network unless a ``camera_checkpoint`` is passed (whatever the
+build ships): :func:`make_camera_checkpoint` writes an untrained one.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.bootstrap import build_state
+from app.bootstrap import FROM_CONFIG, build_state
 from app.config import CacheLimits, ServeConfig
 from app.model_store import ModelOrigin
 from app.state import AppState
@@ -91,6 +94,29 @@ def small_pipeline() -> FlowPipeline:
     return pipeline
 
 
+def make_camera_checkpoint(path: Path) -> Path:
+    """An untrained camera checkpoint (CameraTrainConfig's networks) at ``path``; its flow
+    heads get small random weights (the default init predicts exactly zero flow, which no
+    epipolar geometry fits)."""
+    import torch
+
+    from flowcore.camera.backend import MotionBackend
+    from flowcore.camera.frontend import build_camera_frontend
+    from flowcore.camera.network import save_camera_checkpoint
+    from flowcore.camera.train_config import CameraTrainConfig
+
+    cfg = CameraTrainConfig()
+    torch.manual_seed(0)
+    frontend = build_camera_frontend(cfg.model)
+    init_weights(frontend, leaky_slope=0.1, head_gain=0.1)
+    return save_camera_checkpoint(path, frontend, cfg.model, MotionBackend(cfg.backend))
+
+
+def _camera_network(config: ServeConfig):
+    """Load the configured camera checkpoint, or no camera network (not the shipped one)."""
+    return FROM_CONFIG if config.camera_checkpoint is not None else None
+
+
 def make_state(
     *,
     cache: CacheLimits | None = None,
@@ -112,6 +138,7 @@ def make_state(
         pipeline=pipeline,
         origin=origin,
         opener=lambda seq, root: StreetSequence(n, name=seq),
+        camera_network=_camera_network(config),
     )
 
 
@@ -134,17 +161,23 @@ class ImagesOnly(Sequence):
         return self._twin.poses()
 
 
-def make_twin_state(*, with_truth: bool = True) -> AppState:
+def make_twin_state(*, with_truth: bool = True, camera_checkpoint: Path | None = None) -> AppState:
     """The app on twin 09 (camera images at scale 0.5) with the small untrained pipeline;
-    ``with_truth=False`` serves its images without camera ground truth."""
+    ``with_truth=False`` serves its images without camera ground truth;
+    ``camera_checkpoint`` gives the server that camera network (else it has none)."""
     from flowcore.sim.twin import open_twin
 
     twin = open_twin("09")
     seq = twin if with_truth else ImagesOnly(twin)
-    config = ServeConfig(seq="09", cache=CacheLimits(max_entries=8, max_mb=256.0))
+    config = ServeConfig(
+        seq="09",
+        cache=CacheLimits(max_entries=8, max_mb=256.0),
+        camera_checkpoint=camera_checkpoint,
+    )
     return build_state(
         config,
         pipeline=small_pipeline(),
         origin=ModelOrigin(None, untrained=True),
         opener=lambda s, root: seq,
+        camera_network=_camera_network(config),
     )

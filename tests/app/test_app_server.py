@@ -79,6 +79,8 @@ def test_cli_arguments_follow_the_contract():
     )
     with pytest.raises(SystemExit):
         p.parse_args(["--port", "70000"])
+    assert p.parse_args([]).camera_checkpoint is None
+    assert str(p.parse_args(["--camera-checkpoint", "cam.pt"]).camera_checkpoint) == "cam.pt"
     assert p.parse_args([]).precision == "auto"
     assert p.parse_args(["--precision", "fp32"]).precision == "fp32"
     with pytest.raises(SystemExit):
@@ -104,6 +106,78 @@ def test_serve_precision_reaches_the_pipeline(monkeypatch):
             ServeConfig(precision=precision), opener=lambda seq, root: StreetSequence(3, name=seq)
         )
         assert state.pipeline().bf16_autocast is want, precision
+
+
+def _fast_bootstrap(monkeypatch, *, no_catalogue: bool = False):
+    """The small untrained pipeline instead of the shipped one; ``no_catalogue``: opening
+    the catalogue fails the test (a bad camera checkpoint stops the start-up first)."""
+    from appfixtures import small_pipeline
+
+    import app.bootstrap as bootstrap
+    from app.model_store import ModelOrigin
+
+    monkeypatch.setattr(
+        bootstrap,
+        "load_pipeline",
+        lambda config: (small_pipeline(), ModelOrigin(None, untrained=True)),
+    )
+
+    def refuse(*a, **k):
+        raise AssertionError("the catalogue was opened")
+
+    if no_catalogue:
+        monkeypatch.setattr(bootstrap.Catalogue, "for_serve", refuse)
+    return bootstrap
+
+
+def test_serve_rejects_a_bad_camera_checkpoint(tmp_path, monkeypatch, capsys):
+    from flowcore.cli import main
+    from flowcore.model import ModelConfig, build_model
+    from flowcore.train.checkpoint import save_checkpoint
+
+    _fast_bootstrap(monkeypatch, no_catalogue=True)
+    missing = tmp_path / "missing.pt"
+    assert main(["serve", "--camera-checkpoint", str(missing)]) == 2
+    err = capsys.readouterr().err
+    assert "--camera-checkpoint" in err and str(missing) in err and "no such file" in err
+    cfg = ModelConfig(width_mult=0.25)
+    grid = save_checkpoint(tmp_path / "grid.pt", build_model(cfg), cfg)
+    assert main(["serve", "--camera-checkpoint", str(grid)]) == 2
+    assert "not a camera checkpoint" in capsys.readouterr().err
+    (tmp_path / "cut.pt").write_bytes(grid.read_bytes()[:1000])
+    assert main(["serve", "--camera-checkpoint", str(tmp_path / "cut.pt")]) == 2
+    assert "truncated or corrupt" in capsys.readouterr().err
+
+
+def test_serve_camera_checkpoint_reaches_the_state(tmp_path, monkeypatch, capsys):
+    """--camera-checkpoint is loaded once into the state; without it the shipped camera.pt
+    when the build ships one, else no camera network (and a note on stderr)."""
+    from appfixtures import StreetSequence, make_camera_checkpoint
+
+    from app.config import ServeConfig
+    from flowcore.errors import FlowvizError
+
+    bootstrap = _fast_bootstrap(monkeypatch)
+    ckpt = make_camera_checkpoint(tmp_path / "camera.pt")
+
+    def street(seq, root):
+        return StreetSequence(3, name=seq)
+
+    state = bootstrap.build_state(ServeConfig(camera_checkpoint=ckpt), opener=street)
+    assert state.camera_network is not None and state.camera_network.path == ckpt
+    assert state.camera.flow_sources == ("model", "dis", "gt")
+
+    def none_shipped():
+        raise FlowvizError("no shipped camera checkpoint in this build")
+
+    monkeypatch.setattr(bootstrap, "default_camera_checkpoint_path", none_shipped)
+    state = bootstrap.build_state(ServeConfig(), opener=street)
+    assert state.camera_network is None and state.camera.default_flow == "dis"
+    assert "camera flows dis and gt only" in capsys.readouterr().err
+    shipped = bootstrap.load_camera_checkpoint(ckpt)[0]
+    monkeypatch.setattr(bootstrap, "default_camera_checkpoint_path", lambda: ckpt)
+    monkeypatch.setattr(bootstrap, "load_default_camera_network", lambda: shipped)
+    assert bootstrap.build_state(ServeConfig(), opener=street).camera_network is shipped
 
 
 def test_cli_refuses_bad_ids_and_port_clashes(capsys):

@@ -1,13 +1,15 @@
 """Camera views and the camera extraction over the API, on twin 09 (images at 621 x 188).
 
-Frames 2 and 3 of twin 09: the ego drives straight ahead at ~1 m per frame.
+Frames 2 and 3 of twin 09: the ego drives straight ahead at ~1 m per frame. ``twin`` has
+no camera network (flows dis and gt); ``model_twin`` serves an untrained one (the flow
+``model``: plumbing, not accuracy).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from appfixtures import make_twin_state
+from appfixtures import make_camera_checkpoint, make_twin_state
 from fastapi.testclient import TestClient
 
 import app.camera
@@ -30,6 +32,21 @@ def twin_state():
 @pytest.fixture(scope="module")
 def twin(twin_state):
     with TestClient(create_app(twin_state, viewer_port=None), raise_server_exceptions=False) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def model_twin_state(tmp_path_factory):
+    ckpt = make_camera_checkpoint(tmp_path_factory.mktemp("camera") / "camera.pt")
+    s = make_twin_state(camera_checkpoint=ckpt)
+    yield s
+    s.close()
+
+
+@pytest.fixture(scope="module")
+def model_twin(model_twin_state):
+    app_ = create_app(model_twin_state, viewer_port=None)
+    with TestClient(app_, raise_server_exceptions=False) as c:
         yield c
 
 
@@ -60,6 +77,48 @@ def test_sequence_detail_lists_the_camera_views(twin, client, images_only):
     assert images_only.get("/api/sequences/09").json()["camera_flows"] == ["dis"]
     street = client.get("/api/sequences/09").json()  # the lidar-only street
     assert street["camera_views"] == [] and street["camera_flows"] == []
+
+
+def test_camera_flows_list_model_first_with_a_camera_network(model_twin, model_twin_state):
+    d = model_twin.get("/api/sequences/09").json()
+    assert d["camera_flows"] == ["model", "dis", "gt"]  # the default (model) first
+    assert model_twin_state.camera_network is not None
+    assert model_twin_state.camera.default_flow == "model"
+
+
+def test_model_flow_views_with_a_camera_network(model_twin, model_twin_state):
+    from flowcore.camera.flows import camera_pair_flow
+
+    views = {v: _png(model_twin, f"{BASE}/3/camera/{v}.png?flow=model") for v in CAMERA_VIEWS}
+    assert all(img.shape == (H, W, 3) for img in views.values())
+    seq = model_twin_state.sequence("09")
+    net = model_twin_state.camera_network
+    want = camera_pair_flow("model", seq.image(2), seq.image(3), None, network=net)
+    np.testing.assert_array_equal(
+        views["optical_flow"],
+        flow_to_rgb(want.flow, full_scale_cells=CAMERA_FLOW_FULL_SCALE_PX),
+    )
+    arrays = model_twin_state.camera.arrays(model_twin_state.camera.entry("09", 3, "model"))
+    assert arrays.source == "model" and arrays.motion is not None
+    assert arrays.motion.shape == (H, W) and ((arrays.motion > 0) & (arrays.motion < 1)).all()
+    # the motion mask is the backend's learned one: weighted pixels with m >= 0.5
+    np.testing.assert_array_equal(arrays.static, (arrays.weights > 0) & (arrays.motion >= 0.5))
+    static = views["motion_mask"][..., 0]
+    assert set(np.unique(static)) <= {0, 255}
+    np.testing.assert_array_equal(static == 255, arrays.static)
+    # no ?flow: the default is the camera network's flow
+    r = model_twin.get(f"{BASE}/3/camera/optical_flow.png")
+    assert r.status_code == 200 and "-camera-model." in r.headers["etag"]
+    np.testing.assert_array_equal(decode_png(r.content), views["optical_flow"])
+    assert _png(model_twin, f"{BASE}/3/camera/optical_flow.png?flow=dis").shape == (H, W, 3)
+
+
+def test_model_flow_without_a_camera_network_is_a_422(twin, twin_state):
+    assert twin_state.camera.default_flow == "dis"
+    for view in CAMERA_VIEWS:
+        r = twin.get(f"{BASE}/3/camera/{view}.png?flow=model")
+        _error(r, 422, "no camera network")
+    assert "--camera-checkpoint" in r.json()["detail"]
 
 
 def test_image_view_is_the_current_frame(twin, twin_state):
@@ -114,7 +173,7 @@ def test_camera_view_errors_are_json_4xx(twin, client, images_only):
     _error(twin.get(f"{BASE}/2/camera/scene_flow.png"), 404, "unknown camera view")
     _error(twin.get(f"{BASE}/99999/camera/image.png"), 404, "out of range")
     _error(twin.get("/api/sequences/10/frames/2/camera/image.png"), 404, "unknown sequence")
-    assert twin.get(f"{BASE}/2/camera/image.png?flow=model").status_code == 422
+    assert twin.get(f"{BASE}/2/camera/image.png?flow=lidar").status_code == 422
     _error(client.get(f"{BASE}/2/camera/image.png"), 404, "no camera images")
     _error(images_only.get(f"{BASE}/2/camera/optical_flow.png?flow=gt"), 422, "ground truth")
     assert images_only.get(f"{BASE}/2/camera/optical_flow.png").status_code == 200
@@ -148,7 +207,7 @@ def test_camera_extraction_defaults_to_dis(twin):
 @pytest.mark.parametrize(
     ("body", "status", "text"),
     [
-        ({"modality": "camera", "frame": 3, "flow": "model"}, 422, "no camera checkpoint"),
+        ({"modality": "camera", "frame": 3, "flow": "model"}, 422, "no camera network"),
         ({"modality": "camera", "frame": 0}, 409, "no previous frame"),
         ({"modality": "camera", "frame": 99999}, 404, "out of range"),
         ({"modality": "camera", "frame": 3, "depth": 0}, 422, ""),
@@ -169,9 +228,25 @@ def test_camera_extraction_needs_images_and_truth_for_gt(client, images_only):
     assert d["levels"][0]["gt_iou"] is None  # no camera ground truth to score against
 
 
+def test_camera_extraction_with_the_camera_network(model_twin):
+    body = {"modality": "camera", "frame": 3, "depth": 2}
+    r = model_twin.post("/api/extract", json=body)  # default flow: model
+    assert r.status_code == 200, r.text
+    d = r.json()
+    assert (d["modality"], d["flow"], d["pair"]) == ("camera", "model", [2, 3])
+    assert 1 <= len(d["levels"]) <= 2 and d["levels"][0]["level"] == 0
+    assert d["image"]["width"] == W and d["image"]["height"] == H
+    assert "flow=model" in d["mask_url"]
+    assert _png(model_twin, d["mask_url"]).shape == (H, W, 3)
+    again = model_twin.post("/api/extract", json={**body, "flow": "model"}).json()
+    assert again == d
+    dis = model_twin.post("/api/extract", json={**body, "flow": "dis"}).json()
+    assert dis["flow"] == "dis"
+
+
 def test_camera_mask_png_checks_its_parameters(twin):
     url = f"{BASE}/3/extract/mask.png?modality=camera"
-    assert twin.get(f"{url}&flow=model").status_code == 422
+    _error(twin.get(f"{url}&flow=model"), 422, "no camera network")
     assert twin.get(f"{BASE}/3/extract/mask.png?modality=lidar").status_code == 422
     assert twin.get(f"{BASE}/0/extract/mask.png?modality=camera").status_code == 409
     assert _png(twin, f"{url}&depth=1").shape == (H, W, 3)
@@ -184,3 +259,7 @@ def test_openapi_documents_the_camera_routes(twin):
     assert {"404", "409", "422"} <= set(op["responses"])
     assert {p["name"] for p in op["parameters"]} >= {"seq", "i", "view", "flow"}
     assert "CameraExtractOut" in spec["components"]["schemas"]
+    flow = next(p for p in op["parameters"] if p["name"] == "flow")
+    assert "model" in str(flow["schema"]) and "camera network" in flow["description"]
+    # the descriptions no longer say that no camera network is trained
+    assert "trained" not in str(spec).lower().replace("untrained", "")

@@ -7,7 +7,7 @@ import socket
 import numpy as np
 import pytest
 import viser
-from appfixtures import make_twin_state
+from appfixtures import make_camera_checkpoint, make_twin_state
 
 from app.viewer.camera_panel import CAMERA_THUMB_WIDTH
 from app.viewer.viewer import Viewer
@@ -33,6 +33,8 @@ def twin_viewer():
 
 def test_camera_tab_is_off_until_ticked(twin_viewer):
     viewer, state = twin_viewer
+    assert tuple(viewer.gui.camera.flow.options) == ("dis", "gt")  # no camera network
+    assert viewer.gui.camera.flow.value == "dis"
     state.set_current(frame=3)
     viewer.apply({"current", "scene"})
     panel = viewer.gui.camera
@@ -55,6 +57,27 @@ def test_camera_tab_shows_the_current_pair(twin_viewer):
     viewer.apply({"scene"})
     assert "flow **gt**" in panel.info.content
     assert not np.array_equal(panel.images["optical_flow"].image, flow_dis)
+
+
+def test_camera_tab_offers_the_camera_network(tmp_path):
+    """With a camera network the tab offers model first and shows it by default."""
+    state = make_twin_state(camera_checkpoint=make_camera_checkpoint(tmp_path / "camera.pt"))
+    viewer, server = _viewer_on(state)
+    try:
+        panel = viewer.gui.camera
+        assert tuple(panel.flow.options) == ("model", "dis", "gt")
+        assert panel.flow.value == "model"
+        state.set_current(frame=3)
+        panel.enabled.value = True
+        viewer.apply({"current", "scene"})
+        assert all(h.visible for h in panel.images.values())
+        assert "flow **model**" in panel.info.content and "learned" in panel.info.content
+        mask = panel.images["motion_mask"].image
+        assert mask.shape == (round(188 * CAMERA_THUMB_WIDTH / 621), CAMERA_THUMB_WIDTH, 3)
+    finally:
+        viewer.close()
+        server.stop()
+        state.close()
 
 
 def test_camera_tab_says_why_at_frame_0(twin_viewer):
