@@ -31,7 +31,10 @@ STAGES = ("proxy", "frontend", "backend", "joint")
 def _camera_model() -> ModelConfig:
     # +-8 conv3 cells at stride 2 = +-64 px at 1/8 resolution: the twin's flows at image
     # scale 0.5 are under 42 px at the 99th percentile (docs/camera_pipeline.md).
-    return ModelConfig(in_channels=3, width_mult=0.5, reduced_field=True, max_displacement=8)
+    # corr_normalise: cosine correlation (flowcore.model.config.ModelConfig)
+    return ModelConfig(
+        in_channels=3, width_mult=0.5, reduced_field=True, max_displacement=8, corr_normalise=True
+    )
 
 
 @dataclass(frozen=True)

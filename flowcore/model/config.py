@@ -27,6 +27,11 @@ class ModelConfig:
     max_displacement, corr_stride: correlation search radius and step on conv3 features, in
         conv3 cells (FlowNetC: 20 and 2 -> 21 x 21 = 441 channels).
     leaky_slope: negative slope of every LeakyReLU (FlowNet, UnFlow: 0.1).
+    corr_normalise: (not FlowNetC's) correlate unit-length features, so that each
+        correlation channel is the cosine similarity in [-1, 1] whatever the features'
+        magnitude. The camera frontend uses it: with FlowNetC's mean of raw products its
+        conv3 features shrank 5x and the correlation 50x in 1000 steps on RGB, and the
+        flow stayed at zero (docs/camera_pipeline.md, "Training").
     """
 
     in_channels: int = 5
@@ -36,9 +41,10 @@ class ModelConfig:
     max_displacement: int = 20
     corr_stride: int = 2
     leaky_slope: float = 0.1
+    corr_normalise: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("reduced_field", "half_res"):
+        for name in ("reduced_field", "half_res", "corr_normalise"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"ModelConfig.{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.in_channels, int) or self.in_channels < 1:

@@ -309,6 +309,12 @@ def init_weights(model: nn.Module, *, leaky_slope: float, head_gain: float = 0.0
                     m.weight.mul_(head_gain)
 
 
+def _cosine_correlation(corr: CorrelationFn, f1: Tensor, f2: Tensor) -> Tensor:
+    """``corr`` (a mean over channels) of unit-length features times C: cosine similarity."""
+    c = f1.shape[1]
+    return corr(F.normalize(f1, dim=1), F.normalize(f2, dim=1)) * float(c)
+
+
 def build_model(
     config: ModelConfig,
     *,
@@ -335,6 +341,8 @@ def build_model(
         max_displacement=config.max_displacement,
         stride=config.corr_stride,
     )
+    if config.corr_normalise:
+        corr = partial(_cosine_correlation, corr)
     redir = _conv(feature_encoder.out_channels, ch(REDIR_CHANNELS), 1, 1, slope)
 
     # Context encoder conv3_1 .. conv6_1; R (Section V-B, "Receptive Field") drops conv6, conv6_1.

@@ -109,3 +109,32 @@ def test_bad_inputs_name_the_shapes(fn):
         fn(torch.zeros(1, 3, 4, 4), torch.zeros(1, 3, 4, 5))
     with pytest.raises(ValueError, match="multiple"):
         fn(torch.zeros(1, 3, 4, 4), torch.zeros(1, 3, 4, 4), max_displacement=5, stride=2)
+
+
+def test_cosine_correlation_ignores_the_feature_scale():
+    """ModelConfig.corr_normalise: each channel is the cosine similarity of the features at
+    that displacement, the same for features scaled by 1e-3 (what FlowNetC's mean of raw
+    products is not)."""
+    import torch
+
+    from flowcore.model import ModelConfig, build_model
+
+    cfg = ModelConfig(
+        in_channels=3, width_mult=0.25, reduced_field=True, max_displacement=4, corr_normalise=True
+    )
+    corr = build_model(cfg).correlation_fn
+    g = torch.Generator().manual_seed(0)
+    f1 = torch.randn(1, 8, 6, 6, generator=g)
+    f2 = torch.roll(f1, shifts=2, dims=-1)  # f2(x + 2) = f1(x): displacement (0, +2)
+    out = corr(f1, f2)
+    n = 2 * 4 // 2 + 1
+    centre_row = n // 2
+    at = centre_row * n + (n // 2 + 1)  # dy = 0, dx = +2 (stride 2: one step right)
+    inner = (slice(None), slice(None), slice(1, 5), slice(0, 4))
+    assert torch.allclose(out[:, at][inner[0], inner[2], inner[3]], torch.ones(1, 4, 4), atol=1e-5)
+    assert float(out.abs().max()) <= 1.0 + 1e-5
+    assert torch.allclose(corr(1e-3 * f1, 1e-3 * f2), out, atol=1e-5)
+    raw = build_model(
+        ModelConfig(in_channels=3, width_mult=0.25, reduced_field=True, max_displacement=4)
+    ).correlation_fn
+    assert float(raw(1e-3 * f1, 1e-3 * f2).abs().max()) < 1e-5  # FlowNetC's shrinks with it
