@@ -129,7 +129,9 @@ def test_cli_camera_checkpoint_must_be_a_camera_one(capsys, tmp_path):
     )
     assert rc == 2 and out == "" and err.count("\n") == 1
     assert "not a camera checkpoint" in err
-    rc, out, err = _run(capsys, *args[:-2], "--flow", "dis", "--checkpoint", "x.pt")
+    rc, out, err = _run(
+        capsys, *args[:-2], "--flow", "dis", "--checkpoint", "x.pt", "--out", str(tmp_path)
+    )
     assert rc == 2 and "--checkpoint is for --flow model" in err
 
 

@@ -77,12 +77,21 @@ def test_twin_dis_flow_runs_and_scores(twin09, capsys, tmp_path):
     assert res["levels"][0]["gt_iou"] is not None and res["levels"][0]["t_err_m"] < 0.2
 
 
-def test_camera_modality_is_not_built_yet(capsys, tmp_path):
+def test_camera_model_flow_without_a_camera_checkpoint_is_one_line(capsys, tmp_path, monkeypatch):
+    import flowcore.camera.network as network
+    from flowcore.errors import FlowvizError
+
+    def none():
+        raise FlowvizError(
+            "camera.pt: no shipped camera checkpoint in this build; pass --checkpoint"
+        )
+
+    monkeypatch.setattr(network, "default_camera_checkpoint_path", none)
     rc, out, err = _run(
         capsys, "--seq", "09", "--frame", "1", "--modality", "camera", "--out", str(tmp_path)
     )
     assert rc == 2 and out == ""
-    assert err.count("\n") == 1 and "camera" in err and "not built yet" in err
+    assert err.count("\n") == 1 and "no shipped camera checkpoint" in err and "--checkpoint" in err
 
 
 @pytest.mark.parametrize(
