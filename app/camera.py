@@ -45,7 +45,7 @@ from app.config import CacheLimits
 from app.results import Renderings, result_nbytes
 from flowcore.camera.flows import CameraPairFlow, camera_pair_flow
 from flowcore.camera.pair import camera_gt_of
-from flowcore.camera.static_mask import static_mask
+from flowcore.camera.static_mask import learned_static_mask, static_mask
 from flowcore.errors import FlowvizError
 from flowcore.viz import encode_png, flow_to_rgb, mask_to_rgb
 
@@ -212,19 +212,16 @@ class CameraStore:
 
     def _compute_model(self, image_1, image_2, pair: tuple[int, int]) -> CameraPairArrays:
         """The frontend's flow, its m_ref and the backend's learned mask (module docstring)."""
-        from flowcore.camera.network import backend_motion
-
         net = self._state.camera_network
         if net is None:
             raise FlowvizError(NO_CAMERA_NETWORK)
         with self._state.compute_gate:
             flow = camera_pair_flow("model", image_1, image_2, None, pair=pair, network=net)
-        mask = static_mask(flow)
-        with self._state.compute_gate:
-            out = backend_motion(net, image_1, image_2, flow.flow, mask.reference)
-        motion = np.ascontiguousarray(out.motion_mask[0, 0].numpy(), dtype=np.float32)
-        static = (np.asarray(flow.weights) > 0) & (motion >= 0.5)
-        return CameraPairArrays(flow.flow, flow.weights, mask.reference, static, "model", motion)
+            learned = learned_static_mask(net, image_1, image_2, flow)
+        ref = learned.geometric.reference
+        return CameraPairArrays(
+            flow.flow, flow.weights, ref, learned.static, "model", learned.reference
+        )
 
     def view_rgb(self, seq: str, index: int, view: str, *, flow: str | None = None) -> np.ndarray:
         """(H, W, 3) uint8 of one camera view (a member of :data:`CAMERA_VIEWS`); ``flow``

@@ -14,7 +14,6 @@ UnFlow's forward-backward consistency mask times the border mask, as for DIS.
 from __future__ import annotations
 
 import functools
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -116,22 +115,9 @@ def load_camera_checkpoint(path: str | Path):
 
 def default_camera_checkpoint_path() -> Path:
     """The shipped camera checkpoint; raises FlowvizError if this build ships none."""
-    from flowcore.train.default import CHECKPOINT_DIR
+    from flowcore.train.default import shipped_path
 
-    p = CHECKPOINT_DIR / DEFAULT_CAMERA_NAME
-    if not p.is_file():
-        raise FlowvizError(f"{p}: no shipped camera checkpoint in this build; pass --checkpoint")
-    return p
-
-
-def default_camera_checkpoint_info() -> dict:
-    """The record beside the shipped camera checkpoint (config, sha256, steps), or {}."""
-    import json
-
-    from flowcore.train.default import CHECKPOINT_DIR
-
-    p = CHECKPOINT_DIR / "camera.json"
-    return json.loads(p.read_text()) if p.is_file() else {}
+    return shipped_path(DEFAULT_CAMERA_NAME, "camera checkpoint")
 
 
 @functools.lru_cache(maxsize=1)
@@ -173,20 +159,13 @@ def backend_motion(
     return net.backend(t1, t2, ref, f)
 
 
-def sha256_of(path: str | Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def ship_camera_checkpoint(run_dir: str | Path, *, checkpoint: str = "final.pt", dest_dir=None):
     """Copy a camera training run's networks into the package: ``camera.pt`` (float16,
     no optimiser state) and ``camera.json`` beside it (sha256, step, source, the run's
     training config). ``python -m flowcore.camera.network RUN_DIR [CHECKPOINT]``."""
-    import json
-
     from flowcore.camera.train_config import load_camera_train_config
     from flowcore.config_io import to_dict
-    from flowcore.fileio import atomic_write_text
-    from flowcore.train.default import CHECKPOINT_DIR
+    from flowcore.train.default import CHECKPOINT_DIR, write_ship_record
 
     dest_dir = Path(dest_dir) if dest_dir is not None else CHECKPOINT_DIR
     run_dir = Path(run_dir)
@@ -206,14 +185,7 @@ def ship_camera_checkpoint(run_dir: str | Path, *, checkpoint: str = "final.pt",
         name=config.name,
         crop_hw=list(config.data.crop_hw),
     )
-    record = {
-        "sha256": sha256_of(out),
-        "source": str(src),
-        "step": ckpt.extra.get("step"),
-        "dtype": "float16",
-        "train_config": to_dict(config),
-    }
-    atomic_write_text(dest_dir / "camera.json", json.dumps(record, indent=2) + "\n")
+    write_ship_record(out, src, ckpt.extra.get("step"), to_dict(config))
     return out
 
 

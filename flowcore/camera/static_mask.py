@@ -13,6 +13,11 @@ Per pair (frame 1 -> frame 2), with no trained backend (docs/camera_pipeline.md)
    ``motion_mask`` view shows;
 4. the five-point motion of the static pixels, its unit t scaled by the reference
    translation norm (:func:`flowcore.camera.odometry.odometry_from_flow`).
+
+With the trained camera networks, :func:`learned_static_mask` replaces step 3: the
+backend sees the images, the flow and m_ref, and its learned motion mask m picks the
+static pixels (weighted pixels with m >= ``STATIC_THRESHOLD``): what the ``camera_model``
+rows of ``flowviz eval --modality camera`` and the app's ``model`` camera views use.
 """
 
 from __future__ import annotations
@@ -52,6 +57,43 @@ def static_mask(flow: CameraPairFlow, *, scale_px: float = REFERENCE_SCALE_PX) -
     fit = fit_fundamental(flow.flow, weighted)
     ref = soft_reference_mask(fit.error_px, scale_px=scale_px).astype(np.float32)
     return StaticMask(ref, weighted & (ref >= STATIC_THRESHOLD), fit)
+
+
+@dataclass(frozen=True, eq=False)
+class LearnedStaticMask:
+    """Attributes:
+    reference: (H, W) float32 the backend's learned motion mask m in (0, 1) (1 = static),
+        under StaticMask's name so that scores treat both masks alike.
+    static: (H, W) bool, weighted pixels with m >= ``STATIC_THRESHOLD``.
+    geometric: the 8-point :class:`StaticMask` whose m_ref the backend saw.
+    backend: the backend's output (its regressed R, t_unit of the pair, batch of 1).
+    """
+
+    reference: np.ndarray
+    static: np.ndarray
+    geometric: StaticMask
+    backend: object
+
+
+def learned_static_mask(
+    network, image_1: np.ndarray, image_2: np.ndarray, flow: CameraPairFlow
+) -> LearnedStaticMask:
+    """The static pixels of a pair by the camera backend (module docstring).
+
+    Args:
+        network: a :class:`flowcore.camera.network.CameraNetwork`.
+        image_1, image_2: (H, W, 3) uint8; flow: the pair's (frontend) flow and weights.
+
+    Raises:
+        DegenerateInputError: no 8-point reference mask (as :func:`static_mask`).
+    """
+    from flowcore.camera.network import backend_motion
+
+    geometric = static_mask(flow)
+    out = backend_motion(network, image_1, image_2, flow.flow, geometric.reference)
+    m = np.ascontiguousarray(out.motion_mask[0, 0].numpy(), dtype=np.float32)
+    static = (np.asarray(flow.weights) > 0) & (m >= STATIC_THRESHOLD)
+    return LearnedStaticMask(m, static, geometric, out)
 
 
 def pair_odometry(

@@ -51,7 +51,7 @@ from flowcore.errors import DegenerateInputError, FlowvizError
 from flowcore.losses.objective import upsample_flow
 from flowcore.losses.proxy import proxy_epe
 from flowcore.losses.warp import border_mask
-from flowcore.train.loop import FINAL, LATEST, LOG, _truncate_log, parameter_sha256
+from flowcore.train.loop import FINAL, LATEST, LOG, parameter_sha256, truncate_log
 
 
 @dataclass(frozen=True)
@@ -133,7 +133,7 @@ def train_camera(
 
     out_dir.mkdir(parents=True, exist_ok=True)
     save_camera_train_config(config, out_dir / "config.yaml")
-    _truncate_log(out_dir / LOG, keep_below=start)
+    truncate_log(out_dir / LOG, keep_below=start)
     source = source or CameraPairSource(config.data, progress=progress)
     bar = None
     if progress:

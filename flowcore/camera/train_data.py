@@ -23,6 +23,7 @@ import torch
 from tqdm import tqdm
 
 from flowcore.camera.train_config import CameraDataConfig
+from flowcore.train.data import epoch_pair_index
 
 
 class CameraPairSource:
@@ -91,9 +92,7 @@ class CameraPairSource:
         return len(self.pairs)
 
     def pair_index(self, position: int, seed: int) -> int:
-        n = len(self.pairs)
-        epoch, j = divmod(position, n)
-        return int(np.random.default_rng([seed, epoch]).permutation(n)[j])
+        return epoch_pair_index(position, len(self.pairs), seed)
 
     def sample(self, pair: int, origin: tuple[int, int]):
         """(3, h, w) float32 images in [0, 1] of both frames in the window at ``origin``

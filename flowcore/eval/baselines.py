@@ -38,6 +38,25 @@ def layer_image_u8(
     return np.clip(layer / range_m * 255.0, 0, 255).astype(np.uint8)
 
 
+def farneback_u8(image_1: np.ndarray, image_2: np.ndarray) -> np.ndarray:
+    """OpenCV Farneback flow (H, W, 2) of two (H, W) uint8 images, the baseline's settings."""
+    return cv2.calcOpticalFlowFarneback(image_1, image_2, None, 0.5, 4, 21, 5, 7, 1.5, 0)
+
+
+_DIS = None
+
+
+def dis_u8(image_1: np.ndarray, image_2: np.ndarray) -> np.ndarray:
+    """OpenCV DIS flow (H, W, 2), preset MEDIUM, of two (H, W) uint8 images."""
+    global _DIS
+    if _DIS is None:
+        _DIS = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    return _DIS.calc(image_1, image_2, None)
+
+
+CV_FLOWS = {"farneback": farneback_u8, "dis": dis_u8}
+
+
 def _cv_pair(flow_fn, inputs: PairInputs) -> tuple[torch.Tensor, torch.Tensor]:
     i1, i2 = layer_image_u8(inputs.grid_1), layer_image_u8(inputs.grid_2)
     # OpenCV's flow (H, W, 2) holds (dx along columns, dy along rows) with i1(x) ~ i2(x + f):
@@ -48,20 +67,12 @@ def _cv_pair(flow_fn, inputs: PairInputs) -> tuple[torch.Tensor, torch.Tensor]:
     return to_t(fw), to_t(bw)
 
 
-_DIS = None
-
-
 def dis_flow(inputs: PairInputs) -> tuple[torch.Tensor, torch.Tensor]:
-    global _DIS
-    if _DIS is None:
-        _DIS = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
-    return _cv_pair(lambda a, b: _DIS.calc(a, b, None), inputs)
+    return _cv_pair(dis_u8, inputs)
 
 
 def farneback_flow(inputs: PairInputs) -> tuple[torch.Tensor, torch.Tensor]:
-    return _cv_pair(
-        lambda a, b: cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 4, 21, 5, 7, 1.5, 0), inputs
-    )
+    return _cv_pair(farneback_u8, inputs)
 
 
 def gt_flow(inputs: PairInputs) -> tuple[torch.Tensor, torch.Tensor]:

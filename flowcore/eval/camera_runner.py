@@ -68,13 +68,6 @@ CAMERA_UNITS = {
 NO_MODEL_NOTE = "no camera_model rows: this build ships no camera checkpoint (camera.pt)"
 
 
-@dataclass(frozen=True, eq=False)
-class _LearnedMask:
-    """The backend's motion mask in the place of a StaticMask (``reference`` = m)."""
-
-    reference: np.ndarray
-
-
 def _image(frame: Frame) -> np.ndarray:
     img = frame.image_2
     if img is None:
@@ -141,13 +134,12 @@ def _run_model(
     norm_m: float,
 ) -> None:
     """Both model rows of one pair from one frontend pass (module docstring)."""
-    from flowcore.camera.network import backend_motion
     from flowcore.camera.odometry import (
         lidar_motion_from_camera,
         odometry_from_flow,
         scaled_transform,
     )
-    from flowcore.camera.static_mask import static_mask
+    from flowcore.camera.static_mask import learned_static_mask
 
     f1, f2 = pair
     K, T_cam_from_lidar = camera_of(f1)
@@ -155,23 +147,19 @@ def _run_model(
     flow = camera_pair_flow("model", *images, gt, pair=(f1.index, f2.index), network=net)
     t1 = time.perf_counter()
     T_mask = T_fc = np.eye(4)
-    learned = None
     try:
-        ref = static_mask(flow)
+        learned = learned_static_mask(net, *images, flow)
     except DegenerateInputError:
-        ref = None
+        learned = None
         for name in MODEL_ROWS:
             accs[name].n_degenerate += 1
-    if ref is not None:
-        out = backend_motion(net, *images, flow.flow, ref.reference)
-        m = out.motion_mask[0, 0].numpy()
-        learned = _LearnedMask(m)
+    if learned is not None:
+        out = learned.backend
         T_cam = scaled_transform(out.R[0].numpy(), out.t_unit[0].numpy(), norm_m)
         T_fc = lidar_motion_from_camera(T_cam, T_cam_from_lidar)
-        static = (np.asarray(flow.weights) > 0) & (m >= 0.5)
         try:
             odo = odometry_from_flow(
-                flow.flow, K, T_cam_from_lidar, reference_norm_m=norm_m, static_mask=static
+                flow.flow, K, T_cam_from_lidar, reference_norm_m=norm_m, static_mask=learned.static
             )
             T_mask = odo.T_lidar_2_from_1
         except DegenerateInputError:

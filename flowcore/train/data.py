@@ -25,6 +25,13 @@ from flowcore.train.augment import PairAugmentation, rotate_points, sample_augme
 from flowcore.train.config import AugmentConfig, DataConfig, ProxyConfig
 
 
+def epoch_pair_index(position: int, n: int, seed: int) -> int:
+    """The pair at global sample ``position`` among ``n``: index ``position % n`` of epoch
+    ``position // n``'s permutation, seeded with (seed, epoch) (module docstring)."""
+    epoch, j = divmod(position, n)
+    return int(np.random.default_rng([seed, epoch]).permutation(n)[j])
+
+
 class PairSource:
     """Frame pairs of several sequences, with a small LRU of loaded scans."""
 
@@ -65,9 +72,7 @@ class PairSource:
         return len(self.pairs)
 
     def pair_index(self, position: int, seed: int) -> int:
-        n = len(self.pairs)
-        epoch, j = divmod(position, n)
-        return int(np.random.default_rng([seed, epoch]).permutation(n)[j])
+        return epoch_pair_index(position, len(self.pairs), seed)
 
     def points(self, seq_k: int, i: int) -> np.ndarray:
         key = (seq_k, i)
@@ -128,8 +133,7 @@ class PairSource:
         ``proxy.margin_cells`` (clamped) and cut to it: fw, bw (2, h, w) float32 cells and
         weights w_fw, w_bw (1, h, w): forward-backward consistent (UnFlow's thresholds),
         landing inside the computed area, on an occupied cell of their own frame."""
-        import cv2
-
+        from flowcore.eval.baselines import CV_FLOWS
         from flowcore.losses.occlusion import occlusion_mask
         from flowcore.losses.warp import border_mask
 
@@ -140,11 +144,7 @@ class PairSource:
         m = self.proxy.margin_cells
         R0, C0, R1, C1 = max(0, r0 - m), max(0, c0 - m), min(H, r0 + h + m), min(W, c0 + w + m)
         a, b = image_1[R0:R1, C0:C1], image_2[R0:R1, C0:C1]
-        if self.proxy.method == "farneback":
-            calc = lambda p, q: cv2.calcOpticalFlowFarneback(p, q, None, 0.5, 4, 21, 5, 7, 1.5, 0)  # noqa: E731
-        else:
-            dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
-            calc = lambda p, q: dis.calc(p, q, None)  # noqa: E731
+        calc = CV_FLOWS[self.proxy.method]
         fw = torch.from_numpy(np.ascontiguousarray(calc(a, b).transpose(2, 0, 1)))[None]
         bw = torch.from_numpy(np.ascontiguousarray(calc(b, a).transpose(2, 0, 1)))[None]
         w_fw = (occlusion_mask(fw, bw) * border_mask(fw))[0]

@@ -12,12 +12,41 @@ CHECKPOINT_DIR = PACKAGE_DIR / "checkpoints"
 DEFAULT_NAME = "default.pt"
 
 
+def shipped_path(name: str, what: str = "checkpoint") -> Path:
+    """Path of the shipped file ``name``; raises FlowvizError naming ``what`` if this build
+    ships none."""
+    p = CHECKPOINT_DIR / name
+    if not p.is_file():
+        raise FlowvizError(f"{p}: no shipped {what} in this build; pass --checkpoint")
+    return p
+
+
 def default_checkpoint_path() -> Path:
     """Path of the shipped checkpoint; raises FlowvizError if this build ships none."""
-    p = CHECKPOINT_DIR / DEFAULT_NAME
-    if not p.is_file():
-        raise FlowvizError(f"{p}: no shipped checkpoint in this build; pass --checkpoint")
-    return p
+    return shipped_path(DEFAULT_NAME)
+
+
+def sha256_of(path: str | Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def write_ship_record(shipped: Path, source: Path, step, train_config: dict) -> Path:
+    """``<shipped stem>.json`` beside a shipped float16 checkpoint: its sha256, the source
+    file, the step reached and the run's full training config (atomic)."""
+    from flowcore.fileio import atomic_write_text
+
+    record = {
+        "sha256": sha256_of(shipped),
+        "source": str(source),
+        "step": step,
+        "dtype": "float16",
+        "train_config": train_config,
+    }
+    path = shipped.with_suffix(".json")
+    atomic_write_text(path, json.dumps(record, indent=2) + "\n")
+    return path
 
 
 def default_checkpoint_info() -> dict:
@@ -36,9 +65,6 @@ def ship_checkpoint(
     run's full training config, the step reached and the source file. Both atomically.
     ``python -m flowcore.train.default RUN_DIR [CHECKPOINT]`` does the same.
     """
-    import hashlib
-
-    from flowcore.fileio import atomic_write_text
     from flowcore.train.checkpoint import load_model, save_checkpoint
     from flowcore.train.config import load_train_config, train_config_to_dict
 
@@ -59,14 +85,7 @@ def ship_checkpoint(
         name=config.name,
         crop_cells=config.data.crop_cells,
     )
-    record = {
-        "sha256": hashlib.sha256(out.read_bytes()).hexdigest(),
-        "source": str(src),
-        "step": ckpt.extra.get("step"),
-        "dtype": "float16",
-        "train_config": train_config_to_dict(config),
-    }
-    atomic_write_text(dest_dir / "default.json", json.dumps(record, indent=2) + "\n")
+    write_ship_record(out, src, ckpt.extra.get("step"), train_config_to_dict(config))
     return out
 
 

@@ -136,7 +136,7 @@ def _train(
     if info.is_main:
         out_dir.mkdir(parents=True, exist_ok=True)
         save_train_config(config, out_dir / "config.yaml")
-        _truncate_log(out_dir / LOG, keep_below=start)
+        truncate_log(out_dir / LOG, keep_below=start)
     barrier(info)
 
     bar = None
@@ -271,7 +271,7 @@ def _proxy_result(flows_fw, flows_bw, targets, config: TrainConfig) -> _ProxyRes
     return _ProxyResult(loss_fw + loss_bw, terms)
 
 
-def _truncate_log(path: Path, *, keep_below: int) -> None:
+def truncate_log(path: Path, *, keep_below: int) -> None:
     """On resume, drop log lines of steps that will be run again (a kill may leave extras)."""
     if not path.exists():
         return

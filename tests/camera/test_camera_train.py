@@ -195,7 +195,8 @@ def test_cli_trains_a_camera_config_on_the_twin(tmp_path, capsys):
     assert summary["steps_done"] == 3 and summary["final_checkpoint"].endswith("final.pt")
     assert load_camera_train_config(out / "config.yaml").name == "tiny"
     # shipping: float16 weights, the record beside them
-    from flowcore.camera.network import sha256_of, ship_camera_checkpoint
+    from flowcore.camera.network import ship_camera_checkpoint
+    from flowcore.train.default import sha256_of
 
     shipped = ship_camera_checkpoint(out, dest_dir=tmp_path / "pkg")
     record = json.loads((tmp_path / "pkg" / "camera.json").read_text())
