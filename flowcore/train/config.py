@@ -162,6 +162,48 @@ class ProxyConfig:
 
 
 @dataclass(frozen=True)
+class DistillConfig:
+    """Not in the paper: transform-consistency distillation (:mod:`flowcore.train.distill`).
+
+    With a ``teacher`` checkpoint (a path, or "default" for the shipped network) every
+    step also regresses, with weight ``weight``, the teacher's flow of the pair as it is,
+    carried through the relative rotation and shift of ``augment`` (relative_rotation_deg,
+    relative_shift_cells, which the student's second grid gets) and through up to
+    ``patches`` rectangles of ``patch_rows`` x ``patch_cols`` cells moved by up to
+    ``patch_shift_cells``, on the cells where the teacher's warped residual is below
+    ``residual_max`` (normalised layer units). The paper's objective keeps training on the
+    student's pair. null teacher: off.
+    """
+
+    teacher: str | None = None
+    weight: float = 1.0
+    patches: int = 2
+    patch_rows: tuple[int, int] = (12, 40)
+    patch_cols: tuple[int, int] = (8, 20)
+    patch_shift_cells: int = 8
+    residual_max: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not (self.weight >= 0 and self.residual_max > 0):
+            raise ValueError(
+                f"distill.weight must be >= 0 and residual_max > 0, got {self.weight!r}, {self.residual_max!r}"
+            )
+        for name in ("patches", "patch_shift_cells"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"distill.{name} must be an int >= 0, got {v!r}")
+        for name in ("patch_rows", "patch_cols"):
+            v = tuple(getattr(self, name))
+            if len(v) != 2 or not all(isinstance(x, int) and x >= 1 for x in v) or v[0] > v[1]:
+                raise ValueError(f"distill.{name} must be [min, max] cells >= 1, got {v!r}")
+            object.__setattr__(self, name, v)
+
+    @property
+    def enabled(self) -> bool:
+        return self.teacher is not None
+
+
+@dataclass(frozen=True)
 class RunConfig:
     seed: int = 0
     log_every: int = 1
@@ -171,7 +213,8 @@ class RunConfig:
     # by validation afterwards: training on the twin is not monotonic on twin 09).
     keep_every: int | None = None
     # Start from these weights (a fresh optimiser, step 0) instead of a random init; a
-    # resumed run ignores it. Relative paths are relative to the working directory.
+    # resumed run ignores it. Relative paths are relative to the working directory;
+    # "default" is the shipped network.
     init_checkpoint: str | None = None
 
     def __post_init__(self) -> None:
@@ -197,6 +240,13 @@ class TrainConfig:
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
     run: RunConfig = field(default_factory=RunConfig)
     proxy: ProxyConfig = field(default_factory=ProxyConfig)
+    distill: DistillConfig = field(default_factory=DistillConfig)
+
+    def __post_init__(self) -> None:
+        if self.distill.enabled and self.proxy.enabled:
+            raise ValueError(
+                "distill and proxy are exclusive: a run uses one warm start or the other"
+            )
 
 
 def load_train_config(path: str | Path) -> TrainConfig:

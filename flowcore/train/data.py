@@ -92,10 +92,13 @@ class PairSource:
         *,
         crop_origin: tuple[int, int] | None = None,
         with_proxy: bool = False,
+        with_reference: bool = False,
     ) -> tuple[np.ndarray, ...]:
         """Normalised layers (C,H,W) of both frames and their occupancy (1,H,W); with
         ``with_proxy`` also the proxy flows fw, bw (2,H,W) cells and weights (1,H,W)
-        (:meth:`proxy_window`).
+        (:meth:`proxy_window`); with ``with_reference`` (instead) also the second frame's
+        layers and occupancy WITHOUT the relative part of ``aug`` (the pair as it is, for
+        the distillation teacher: :mod:`flowcore.train.distill`).
 
         With ``crop_origin`` (row, col) the window [row, row + crop_cells) x [col, col +
         crop_cells) of both frames' grids, so H = W = crop_cells.
@@ -109,7 +112,10 @@ class PairSource:
             aug.shift_cols + aug.relative_shift_cols,
         )
         images = []
-        for idx, yaw, rows, cols in ((i, aug.yaw_rad, aug.shift_rows, aug.shift_cols), second):
+        frames = [(i, aug.yaw_rad, aug.shift_rows, aug.shift_cols), second]
+        if with_reference:
+            frames.append((i + 1, aug.yaw_rad, aug.shift_rows, aug.shift_cols))
+        for idx, yaw, rows, cols in frames:
             grid = compute_grid(
                 rotate_points(self.points(k, idx), yaw), self.spec, config=self.grid_config
             )
@@ -122,7 +128,9 @@ class PairSource:
                 r0, c0 = crop_origin
                 x = np.ascontiguousarray(x[:, r0 : r0 + self.crop_cells, c0 : c0 + self.crop_cells])
             out.append((x, (x[:1] > 0).astype(np.float32)))
-        (x1, o1), (x2, o2) = out
+        (x1, o1), (x2, o2) = out[:2]
+        if with_reference:
+            return x1, x2, o1, o2, *out[2]
         if not with_proxy:
             return x1, x2, o1, o2
         return (x1, x2, o1, o2, *self.proxy_window(*images, crop_origin, o1, o2))
@@ -170,22 +178,25 @@ class PairSource:
         ``with_proxy`` then the proxy fw, bw (B, 2, H, W) and weights (B, 1, H, W)."""
         items = []
         for k in range(batch_size):
-            position = (step * world_size + rank) * batch_size + k
-            rng = np.random.default_rng([seed, position, 1])
-            aug = sample_augmentation(rng, self.augment, cell_m=self.spec.cell_m)
-            origin = None
-            if self.crop_cells is not None:
-                h, w = self.spec.shape
-                origin = (
-                    int(rng.integers(0, h - self.crop_cells + 1)),
-                    int(rng.integers(0, w - self.crop_cells + 1)),
-                )
-            items.append(
-                self.sample(
-                    self.pair_index(position, seed), aug, crop_origin=origin, with_proxy=with_proxy
-                )
-            )
+            pair, aug, origin, _ = self.draw((step * world_size + rank) * batch_size + k, seed)
+            items.append(self.sample(pair, aug, crop_origin=origin, with_proxy=with_proxy))
         return tuple(torch.from_numpy(np.stack(parts)) for parts in zip(*items, strict=False))
+
+    def draw(
+        self, position: int, seed: int
+    ) -> tuple[int, PairAugmentation, tuple[int, int] | None, np.random.Generator]:
+        """The pair, augmentation and window (row, col origin; None: whole grid) of global
+        sample ``position``, and its generator for any further draws (module docstring)."""
+        rng = np.random.default_rng([seed, position, 1])
+        aug = sample_augmentation(rng, self.augment, cell_m=self.spec.cell_m)
+        origin = None
+        if self.crop_cells is not None:
+            h, w = self.spec.shape
+            origin = (
+                int(rng.integers(0, h - self.crop_cells + 1)),
+                int(rng.integers(0, w - self.crop_cells + 1)),
+            )
+        return self.pair_index(position, seed), aug, origin, rng
 
 
 def _open_replay(tracking_seq: str, seed: int) -> Sequence:

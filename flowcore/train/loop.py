@@ -27,6 +27,7 @@ from flowcore.train.blur import blur_layers
 from flowcore.train.checkpoint import load_checkpoint, save_checkpoint
 from flowcore.train.config import TrainConfig, save_train_config
 from flowcore.train.data import PairSource
+from flowcore.train.distill import distill_batch, distill_target, distill_weight, teacher_residual
 from flowcore.train.distributed import DistInfo, barrier, device_for, init_distributed, shutdown
 
 LATEST = "checkpoint.pt"
@@ -129,9 +130,12 @@ def _train(
             )
         if config.run.init_checkpoint is not None:
             # every rank loads the same file, so DDP starts from identical weights
-            init = load_checkpoint(config.run.init_checkpoint, expect_model=config.model)
+            init = load_checkpoint(
+                _checkpoint_path(config.run.init_checkpoint), expect_model=config.model
+            )
             model.load_state_dict(init.model_state)
     net = DistributedDataParallel(model) if info.enabled else model
+    teacher = _load_teacher(config, dev) if config.distill.enabled else None
 
     if info.is_main:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -160,14 +164,17 @@ def _train(
         for g in opt.param_groups:
             g["lr"] = lr
         sigma = config.blur.sigma_at(frac)
-        batch = source.batch(
-            step,
+        draw = dict(
             batch_size=config.schedule.batch_size,
             rank=info.rank,
             world_size=info.world_size,
             seed=config.run.seed,
-            with_proxy=in_proxy,
         )
+        if teacher is not None:
+            dbatch = distill_batch(source, step, config.distill, **draw)
+            batch = (dbatch.g1, dbatch.g2, dbatch.occ_1, dbatch.occ_2)
+        else:
+            batch = source.batch(step, with_proxy=in_proxy, **draw)
         g1, g2, occ1, occ2 = (t.to(dev) for t in batch[:4])
         g1b, g2b = blur_layers(g1, sigma), blur_layers(g2, sigma)
         net.train()
@@ -186,6 +193,10 @@ def _train(
                 config=config.loss,
                 spec=loss_spec,
             )
+            if teacher is not None:
+                result = _with_distill(
+                    result, flows_fw, teacher, dbatch, g1b, occ1, sigma, config, dev
+                )
         opt.zero_grad(set_to_none=True)
         if not _all_finite(result.total, info):
             skipped += 1  # a non-finite loss never reaches the weights
@@ -249,12 +260,54 @@ def _train(
 
 
 @dataclass(frozen=True)
-class _ProxyResult:
+class _StepResult:
     total: torch.Tensor
     terms: dict[str, torch.Tensor]
 
 
-def _proxy_result(flows_fw, flows_bw, targets, config: TrainConfig) -> _ProxyResult:
+def _load_teacher(config: TrainConfig, dev) -> torch.nn.Module:
+    """The distillation teacher (:class:`flowcore.train.config.DistillConfig`), frozen."""
+    from flowcore.train.checkpoint import load_model
+
+    teacher, _ = load_model(_checkpoint_path(config.distill.teacher))
+    for p in teacher.parameters():
+        p.requires_grad_(False)
+    return teacher.to(dev).eval()
+
+
+def _checkpoint_path(path: str):
+    """A checkpoint path, or the shipped network for "default"."""
+    from flowcore.train.default import default_checkpoint_path
+
+    return default_checkpoint_path() if path == "default" else path
+
+
+def _with_distill(result, flows_fw, teacher, dbatch, g1b, occ1, sigma, config, dev) -> _StepResult:
+    """The paper's objective plus ``distill.weight`` x the multi-scale EPE to the
+    transform-consistency target (:mod:`flowcore.train.distill`)."""
+    from flowcore.losses.proxy import proxy_epe
+    from flowcore.model.flownetc import upsample_flow
+
+    with torch.no_grad():
+        g2rb = blur_layers(dbatch.g2_ref.to(dev), sigma)
+        f_teacher = upsample_flow(teacher(g1b, g2rb)[0].float(), g1b.shape[-2:])
+        target, moved = distill_target(f_teacher, dbatch.transform.to(dev), dbatch.patches)
+        residual = teacher_residual(g1b, g2rb, f_teacher)
+        weight = distill_weight(
+            target, moved, occ1, dbatch.covered.to(dev), residual, config.distill.residual_max
+        )
+    loss, epes = proxy_epe(flows_fw, target, weight, config.loss.pyramid_weights, blocks="weighted")
+    occupied = occ1.sum().clamp_min(1.0)
+    terms = {
+        **result.terms,
+        "distill": loss.detach(),
+        "distill_epe_cells": epes[0].detach(),
+        "distill_kept": (weight.sum() / occupied).detach(),
+    }
+    return _StepResult(result.total + config.distill.weight * loss, terms)
+
+
+def _proxy_result(flows_fw, flows_bw, targets, config: TrainConfig) -> _StepResult:
     """The proxy warm start's loss (:class:`flowcore.train.config.ProxyConfig`): both
     directions' multi-scale EPE in cells (:func:`flowcore.losses.proxy.proxy_epe`)."""
     from flowcore.losses.proxy import proxy_epe
@@ -268,7 +321,7 @@ def _proxy_result(flows_fw, flows_bw, targets, config: TrainConfig) -> _ProxyRes
         "proxy_epe_cells": ((epe_fw[0] + epe_bw[0]) / 2).detach(),
         "proxy_weight_mean": w_fw.mean().detach(),
     }
-    return _ProxyResult(loss_fw + loss_bw, terms)
+    return _StepResult(loss_fw + loss_bw, terms)
 
 
 def truncate_log(path: Path, *, keep_below: int) -> None:
