@@ -49,3 +49,27 @@ def test_follows_a_shift_along_the_rows(probe):
 def test_follows_a_shift_across_the_rows(probe):
     d_col, d_row = probe(0, 5)
     assert abs(d_col - 5.0) < 1.0 and abs(d_row) < 0.5
+
+
+def test_its_correlation_does_see_a_shift_across_the_rows():
+    """The information is there: for a 10-column shift, the correlation channel one step
+    (2 conv3 cells = 16 grid cells) towards the shift responds more than the zero
+    displacement, and more than the channel one step the other way, although the
+    decoder turns none of it into flow (docs/results.md, distillation)."""
+    from flowcore.sim.twin import open_twin
+    from flowcore.train.blur import blur_layers
+
+    pipe = FlowPipeline.from_checkpoint(None, spec=SPEC)
+    model = pipe.model
+    frame = open_twin("09").frame(20)
+    x1 = torch.from_numpy(normalise_layers(compute_grid(frame.points_lidar, SPEC)))[None]
+    x1 = blur_layers(x1, 2.0)
+    x2 = torch.roll(x1, shifts=(0, 10), dims=(-2, -1))
+    with torch.no_grad():
+        f1, f2 = (model.feature_encoder(x)["conv3"] for x in (x1, x2))
+        corr = model.correlation_fn(f1, f2)[0]
+    n = int(round(corr.shape[0] ** 0.5))
+    k = n // 2
+    c = corr.view(n, n, *corr.shape[-2:])[:, :, 4:12, 4:12].mean(dim=(-1, -2))
+    towards, zero, away = float(c[k, k + 1]), float(c[k, k]), float(c[k, k - 1])
+    assert towards > 1.5 * zero and towards > 3 * abs(away)
