@@ -72,19 +72,24 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace, out: dict, frames: range, *, epe_unit: str) -> int:
-    from flowcore.eval.rows import format_table
+    from flowcore.eval.rows import compare_to_baselines, format_comparison, format_table
 
+    model = "camera_model" if args.modality == "camera" else "model"
     out.update(
         {
             "sequence": args.seq,
             "source": "kitti" if args.data else "twin",
             "frames": [frames.start, frames.stop],
+            "comparison": compare_to_baselines(out["rows"], model=model),
         }
     )
     if args.json:
         print(json.dumps(out))
         return 0
     print(format_table(out["rows"], epe_unit=epe_unit))
+    if out["comparison"]:
+        print()
+        print(format_comparison(out["comparison"], model=model))
     for note in [out.get("note"), *out.get("notes", [])]:
         if note:
             print(f"note: {note}")

@@ -152,3 +152,63 @@ def format_table(rows: list[dict], *, epe_unit: str = "m") -> str:
     for r in rows:
         lines.append(" | ".join("-" if r.get(k) is None else f.format(r[k]) for _, k, f in cols))
     return "\n".join(lines)
+
+
+#: The classical baselines a trained network must beat (issue: the shipped checkpoint).
+CLASSICAL_BASELINES = ("zero", "dis", "farneback")
+
+
+def compare_to_baselines(rows: list[dict], *, model: str = "model") -> list[dict]:
+    """The model row against every other row with odometry, side by side.
+
+    Per other row: ``are_ratio`` and ``ate_ratio`` (model / that row: below 1 = the model
+    is better), ``iou_points`` (model - that row, percentage points: above 0 = better),
+    each None where either side lacks the metric, and ``beats`` (every available metric
+    better; None when none is). Empty when there is no model row.
+    """
+    by_name = {r["method"]: r for r in rows}
+    m = by_name.get(model)
+    if m is None:
+        return []
+
+    def ratio(key, other):
+        a, b = m.get(key), other.get(key)
+        return None if a is None or b is None or b == 0 else a / b
+
+    out = []
+    for name, other in by_name.items():
+        if name == model or other.get("ate_pct") is None:
+            continue
+        iou = (
+            None
+            if m.get("iou_pct") is None or other.get("iou_pct") is None
+            else m["iou_pct"] - other["iou_pct"]
+        )
+        are, ate = ratio("are_1e3_deg_per_m", other), ratio("ate_pct", other)
+        wins = [v < 1 for v in (are, ate) if v is not None] + ([iou > 0] if iou is not None else [])
+        out.append(
+            {
+                "method": name,
+                "are_ratio": are,
+                "ate_ratio": ate,
+                "iou_points": iou,
+                "beats": all(wins) if wins else None,
+            }
+        )
+    return out
+
+
+def format_comparison(comparison: list[dict], *, model: str = "model") -> str:
+    """Readable lines of :func:`compare_to_baselines` (ratios as 'x', IoU in points)."""
+
+    def fmt(v, spec):
+        return "-" if v is None else spec.format(v)
+
+    lines = [f"{model} against | ARE ratio | ATE ratio | IoU points | beats all"]
+    for c in comparison:
+        beats = "-" if c["beats"] is None else ("yes" if c["beats"] else "no")
+        lines.append(
+            f"{c['method']} | {fmt(c['are_ratio'], '{:.2f}x')} | {fmt(c['ate_ratio'], '{:.2f}x')}"
+            f" | {fmt(c['iou_points'], '{:+.1f}')} | {beats}"
+        )
+    return "\n".join(lines)
