@@ -117,10 +117,14 @@ def test_gridmap_ten_million_points_bounded_time_and_memory(tmp_path):
     pts.tofile(scan)
     inside = int(((np.abs(pts[:, 0]) < 30) & (np.abs(pts[:, 1]) < 30)).sum())
     del pts
+    # The peak is this process's own: VmHWM of its address space. getrusage's ru_maxrss
+    # would also count the parent's resident pages at the fork (Linux keeps the pre-exec
+    # high-water mark), which made this test see the pytest process's ~2 GB.
     code = (
-        "import resource, sys; from flowcore.cli import main; "
+        "import re, sys; from flowcore.cli import main; "
         f"rc = main(['gridmap', {str(scan)!r}, '--out', {str(tmp_path / 'big.npz')!r}, '--json']); "
-        "print('MAXRSS_KB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); "
+        "hwm = re.search(r'VmHWM:\\s+(\\d+) kB', open('/proc/self/status').read()).group(1); "
+        "print('MAXRSS_KB', hwm, file=sys.stderr); "
         "sys.exit(rc)"
     )
     import subprocess
