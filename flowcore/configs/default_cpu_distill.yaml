@@ -1,8 +1,9 @@
 # Transform-consistency distillation (not in the paper; flowcore/train/distill.py), as
 # measured in docs/results.md. Not shipped: no snapshot beat the shipped checkpoint.
+#   flowviz train --config default_cpu --out runs/default --stop-after 2525      # the teacher
 #   flowviz train --config default_cpu_aug --out runs/default_aug --steps 4000   # the student's start
 #   flowviz train --config default_cpu_distill --out runs/distill                 # this run
-# The teacher is the shipped network (`default`: default_cpu, step 2525). It gives the
+# The teacher is default_cpu's step-2525 network (the shipped one until 2026-12-13). It gives the
 # flow of each pair as it is; the student sees the second scan turned by up to +-3 deg
 # about the sensor, its grid moved by up to +-6 cells and two rectangles of it moved by up
 # to +-8 cells each, and regresses the teacher's flow carried exactly through those
@@ -19,4 +20,4 @@ blur: {enabled: true, sigma_start_cells: 2.0, sigma_end_cells: 2.0}
 augment: {enabled: true, rotation_deg: 0.0, translation_m: 0.0, relative_rotation_deg: 3.0, relative_shift_cells: 6}
 schedule: {batch_size: 4, lr: 2.0e-04, lr_constant_epochs: 52, lr_halve_every_epochs: 10, epochs: 52, max_steps: 2500, weight_decay: 0.0}
 run: {seed: 2, log_every: 1, checkpoint_every: 25, num_threads: 2, keep_every: 250, init_checkpoint: runs/default_aug/step_004000.pt}
-distill: {teacher: default, weight: 1.0, patches: 2, patch_rows: [12, 40], patch_cols: [8, 20], patch_shift_cells: 8, residual_max: 0.1}
+distill: {teacher: runs/default/checkpoint.pt, weight: 1.0, patches: 2, patch_rows: [12, 40], patch_cols: [8, 20], patch_shift_cells: 8, residual_max: 0.1}

@@ -166,11 +166,11 @@ def test_distill_config_is_checked():
     assert not DistillConfig().enabled and DistillConfig(teacher="default").enabled
 
 
-def test_the_shipped_distill_recipe_loads_with_the_default_network_as_teacher():
+def test_the_shipped_distill_recipe_loads_with_the_stage_1_network_as_teacher():
     from flowcore.train.config import shipped_config_path
 
     cfg = load_train_config(shipped_config_path("default_cpu_distill"))
     base = load_train_config(shipped_config_path("default_cpu"))
-    assert cfg.distill.enabled and cfg.distill.teacher == "default"
+    assert cfg.distill.enabled and cfg.distill.teacher == "runs/default/checkpoint.pt"
     assert cfg.model == base.model and cfg.data == base.data  # the teacher's network and data
     assert cfg.augment.rotation_deg == 0 and cfg.augment.relative_rotation_deg > 0
