@@ -1,9 +1,9 @@
-# The shipped default checkpoint's second stage: default_cpu's step-2525 network finetuned
-# with the motion-consistency term switched off (w_motion 0), everything else as
+# default_cpu's step-2525 network finetuned (measured; its step 1000 was shipped for a few hours
+# on 2026-12-13, docs/results.md) with the motion-consistency term switched off (w_motion 0), everything else as
 # default_cpu except the learning rate.
 #   flowviz train --config default_cpu --out runs/default --stop-after 2525   # stage 1
 #   flowviz train --config default_cpu_nomotion --out runs/nomotion             # stage 2
-#   python -m flowcore.train.default runs/nomotion step_NNNNNN.pt               # ship
+#   python -m flowcore.train.default runs/nomotion step_001000.pt               # to ship it
 # Why (docs/results.md): with the motion term, the agents' flow stayed at the ego's: box
 # IoU 63.1 %, what the true ego motion alone gives (63.3 %), and continuing default_cpu
 # itself to step 3700 gave 61.6 %. Without the term the data term moves the agents: IoU
