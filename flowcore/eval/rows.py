@@ -154,10 +154,6 @@ def format_table(rows: list[dict], *, epe_unit: str = "m") -> str:
     return "\n".join(lines)
 
 
-#: The classical baselines a trained network must beat (issue: the shipped checkpoint).
-CLASSICAL_BASELINES = ("zero", "dis", "farneback")
-
-
 def compare_to_baselines(rows: list[dict], *, model: str = "model") -> list[dict]:
     """The model row against every other row with odometry, side by side.
 

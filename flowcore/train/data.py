@@ -178,15 +178,15 @@ class PairSource:
         ``with_proxy`` then the proxy fw, bw (B, 2, H, W) and weights (B, 1, H, W)."""
         items = []
         for k in range(batch_size):
-            pair, aug, origin, _ = self.draw((step * world_size + rank) * batch_size + k, seed)
+            pair, aug, origin = self.draw((step * world_size + rank) * batch_size + k, seed)
             items.append(self.sample(pair, aug, crop_origin=origin, with_proxy=with_proxy))
         return tuple(torch.from_numpy(np.stack(parts)) for parts in zip(*items, strict=False))
 
     def draw(
         self, position: int, seed: int
-    ) -> tuple[int, PairAugmentation, tuple[int, int] | None, np.random.Generator]:
+    ) -> tuple[int, PairAugmentation, tuple[int, int] | None]:
         """The pair, augmentation and window (row, col origin; None: whole grid) of global
-        sample ``position``, and its generator for any further draws (module docstring)."""
+        sample ``position`` (module docstring)."""
         rng = np.random.default_rng([seed, position, 1])
         aug = sample_augmentation(rng, self.augment, cell_m=self.spec.cell_m)
         origin = None
@@ -196,7 +196,7 @@ class PairSource:
                 int(rng.integers(0, h - self.crop_cells + 1)),
                 int(rng.integers(0, w - self.crop_cells + 1)),
             )
-        return self.pair_index(position, seed), aug, origin, rng
+        return self.pair_index(position, seed), aug, origin
 
 
 def _open_replay(tracking_seq: str, seed: int) -> Sequence:

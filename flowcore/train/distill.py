@@ -130,7 +130,7 @@ class DistillBatch:
     """One step's samples: the student's pair (g1, g2'), the pair as it is (g1, g2) for
     the teacher, the transform and the moved rectangles between g2 and g2'.
 
-    g1, g2, g2_ref: (B, C, H, W); occ_1, occ_2, occ_2_ref: (B, 1, H, W); transform
+    g1, g2, g2_ref: (B, C, H, W); occ_1, occ_2: (B, 1, H, W); transform
     (B, 2, 3); covered (B, 1, H, W) bool; patches: B lists of :class:`MovedPatch`.
     """
 
@@ -139,7 +139,6 @@ class DistillBatch:
     occ_1: torch.Tensor
     occ_2: torch.Tensor
     g2_ref: torch.Tensor
-    occ_2_ref: torch.Tensor
     transform: torch.Tensor
     covered: torch.Tensor
     patches: list[list[MovedPatch]]
@@ -151,10 +150,10 @@ def distill_batch(
     """The :class:`DistillBatch` of this step and rank from a
     :class:`flowcore.train.data.PairSource` (same pairs, augmentation and windows as its
     :meth:`~flowcore.train.data.PairSource.batch`) under ``config`` (a DistillConfig)."""
-    cols: dict[str, list] = {k: [] for k in ("g1", "g2", "o1", "o2", "g2r", "o2r", "M", "cov", "p")}
+    samples, patch_lists = [], []
     for k in range(batch_size):
-        pair, aug, origin, rng = source.draw((step * world_size + rank) * batch_size + k, seed)
-        x1, x2, o1, _, x2r, o2r = source.sample(pair, aug, crop_origin=origin, with_reference=True)
+        pair, aug, origin = source.draw((step * world_size + rank) * batch_size + k, seed)
+        x1, x2, o1, _, x2r, _ = source.sample(pair, aug, crop_origin=origin, with_reference=True)
         patches = sample_patches(
             np.random.default_rng([seed, step * world_size + rank, k, 2]),
             x2[0],
@@ -171,16 +170,13 @@ def distill_batch(
             (aug.relative_shift_rows, aug.relative_shift_cols),
             origin or (0, 0),
         )
-        for key, v in zip(
-            ("g1", "g2", "o1", "o2", "g2r", "o2r", "M", "cov", "p"),
-            (x1, x2, o1, (x2[:1] > 0).astype(np.float32), x2r, o2r, M, covered[None], patches),
-            strict=True,
-        ):
-            cols[key].append(v)
-    t = {k: torch.from_numpy(np.stack(v)) for k, v in cols.items() if k != "p"}
-    return DistillBatch(
-        t["g1"], t["g2"], t["o1"], t["o2"], t["g2r"], t["o2r"], t["M"], t["cov"], cols["p"]
+        o2 = (x2[:1] > 0).astype(np.float32)
+        samples.append((x1, x2, o1, o2, x2r, M, covered[None]))
+        patch_lists.append(patches)
+    g1, g2, o1, o2, g2r, M, cov = (
+        torch.from_numpy(np.stack(v)) for v in zip(*samples, strict=True)
     )
+    return DistillBatch(g1, g2, o1, o2, g2r, M, cov, patch_lists)
 
 
 def distill_target(

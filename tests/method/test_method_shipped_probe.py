@@ -20,13 +20,19 @@ SPEC = GridSpec(extent_m=19.2, cell_m=0.15)  # one training window (128 cells)
 
 
 @pytest.fixture(scope="module")
-def probe():
+def window():
+    """The shipped pipeline on one 128-cell window, and twin 09 frame 20's grid (1, C, H, W)."""
     from flowcore.sim.twin import open_twin
 
     torch.manual_seed(0)
     pipe = FlowPipeline.from_checkpoint(None, spec=SPEC)
     frame = open_twin("09").frame(20)
-    x1 = torch.from_numpy(normalise_layers(compute_grid(frame.points_lidar, SPEC)))[None]
+    return pipe, torch.from_numpy(normalise_layers(compute_grid(frame.points_lidar, SPEC)))[None]
+
+
+@pytest.fixture(scope="module")
+def probe(window):
+    pipe, x1 = window
     occ = (x1[0, 0] > 0).numpy()
     inner = np.zeros_like(occ)
     inner[32:96, 32:96] = True  # away from the wrapped edges of the roll
@@ -51,18 +57,15 @@ def test_follows_a_shift_across_the_rows(probe):
     assert abs(d_col - 5.0) < 1.0 and abs(d_row) < 0.5
 
 
-def test_its_correlation_does_see_a_shift_across_the_rows():
+def test_its_correlation_does_see_a_shift_across_the_rows(window):
     """For a 10-column shift, the correlation channel one step (2 conv3 cells = 16 grid
     cells) towards the shift responds more than the zero displacement, and much more
     than the channel one step the other way. (The step-2525 network's did too, 2.9x,
     although its decoder turned none of it into flow: docs/results.md, distillation.)"""
-    from flowcore.sim.twin import open_twin
     from flowcore.train.blur import blur_layers
 
-    pipe = FlowPipeline.from_checkpoint(None, spec=SPEC)
+    pipe, x1 = window
     model = pipe.model
-    frame = open_twin("09").frame(20)
-    x1 = torch.from_numpy(normalise_layers(compute_grid(frame.points_lidar, SPEC)))[None]
     x1 = blur_layers(x1, 2.0)
     x2 = torch.roll(x1, shifts=(0, 10), dims=(-2, -1))
     with torch.no_grad():

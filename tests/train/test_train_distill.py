@@ -140,7 +140,7 @@ def test_a_distill_batch_is_the_pair_the_source_would_give_plus_the_reference(co
     assert b.transform.shape == (2, 2, 3) and b.covered.shape == (2, 1, 96, 96)
     assert all(len(p) <= 2 for p in b.patches) and any(b.patches)
     # without patches and relative motion the student's second grid is the reference
-    pair, aug, origin, _ = src.draw(0, 0)
+    pair, aug, origin = src.draw(0, 0)
     x1, x2, o1, o2, x2r, o2r = src.sample(
         pair, PairAugmentation(), crop_origin=origin, with_reference=True
     )
