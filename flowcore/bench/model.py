@@ -90,6 +90,9 @@ def run(*, repeats: int = 5) -> dict:
         "reference_repeats": _ref_repeats(repeats),
         "threads": torch.get_num_threads(),
         "torch": torch.__version__,
+        # the headline figures ("tuned_ms") are fp32; "bf16_autocast_ms" beside them
+        "bf16": False,
+        "precision": "fp32 (and bf16 autocast in bf16_autocast_ms)",
         "config_source": source,
         "configs": per_config,
         "target_ms_id4": TARGET_MS,

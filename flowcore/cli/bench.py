@@ -51,7 +51,9 @@ def run(args: argparse.Namespace) -> int:
         raise FlowvizError(f"--clients and --requests apply to bench load only, not {args.name}")
     else:
         kwargs = {} if args.repeats is None else {"repeats": args.repeats}
-    result = mod.run(**kwargs)
+    from flowcore.bench.env import with_environment
+
+    result = with_environment(mod.run(**kwargs))
     if args.json:
         print(json.dumps(result))
     else:

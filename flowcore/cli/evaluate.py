@@ -72,9 +72,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace, out: dict, frames: range, *, epe_unit: str) -> int:
+    from flowcore.bench.env import bench_environment
     from flowcore.eval.rows import compare_to_baselines, format_comparison, format_table
 
     model = "camera_model" if args.modality == "camera" else "model"
+    bf16 = bool(out.get("bf16", False))
+    out = {**bench_environment(bf16=bf16), **out}
     out.update(
         {
             "sequence": args.seq,

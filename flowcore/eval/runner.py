@@ -39,8 +39,10 @@ def evaluate(
     baselines: bool = False,
     progress: bool = True,
     kiss_icp: bool = True,
+    teacher: bool = True,
 ) -> dict:
-    """Rows for the model (and the baselines) over pairs within ``frames``."""
+    """Rows for the model (and the baselines, the label-free teacher among them) over
+    pairs within ``frames``."""
     if len(frames) < 2:
         raise ValueError(f"need at least two frames, got {frames}")
     methods: dict[str, FlowFn | None] = {"model": None}
@@ -52,6 +54,8 @@ def evaluate(
                 if k != "gt_flow" or seq.frame(frames.start).gt is not None
             }
         )
+        if teacher:
+            methods["teacher"] = _teacher_fn(seq, frames)
     accs = {name: MethodAccumulator(name) for name in methods}
     frame_prev, grid_prev = seq.frame(frames.start), None
     # The bar is closed on errors too, so it is not redrawn after the error message.
@@ -74,6 +78,14 @@ def evaluate(
     if baselines and kiss_icp:
         rows.append(_kiss_icp_row(seq, frames, progress=progress))
     return {"rows": rows, "n_pairs": len(frames) - 1}
+
+
+def _teacher_fn(seq: Sequence, frames: range) -> FlowFn:
+    """The label-free teacher (:mod:`flowcore.teacher`) as a flow method; its KISS-ICP
+    registration over ``frames`` runs once here (cached), its time per pair is the labels'."""
+    from flowcore.teacher import teacher_flow_fn
+
+    return teacher_flow_fn(seq, frames)
 
 
 def _kiss_icp_row(seq: Sequence, frames: range, *, progress: bool) -> dict:

@@ -8,11 +8,21 @@ CPU without those units bf16 is emulated and slower than float32.
 
 from __future__ import annotations
 
+import os
+
 import torch
 
 
 def cpu_has_fast_bf16() -> bool:
-    """True when torch reports AVX-512 BF16 or AMX tiles on this CPU."""
+    """True when torch reports AVX-512 BF16 or AMX tiles on this CPU AND its dispatch level
+    (``torch.backends.cpu.get_cpu_capability()``, lowered by ``ATEN_CPU_CAPABILITY``) is an
+    AVX-512 one: on an emulated AVX2 machine (``ATEN_CPU_CAPABILITY=avx2``, as CI runs the
+    numerics tests) "auto" then picks float32, as it would on a real AVX2 CPU."""
+    if "AVX512" not in str(torch.backends.cpu.get_cpu_capability()).upper():
+        return False
+    onednn_isa = os.environ.get("ONEDNN_MAX_CPU_ISA", "").upper()
+    if onednn_isa and "AVX512" not in onednn_isa and "AMX" not in onednn_isa:
+        return False  # oneDNN held below AVX-512: its bf16 kernels are emulated
     checks = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
     for name in checks:
         fn = getattr(torch.cpu, name, None)

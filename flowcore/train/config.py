@@ -204,11 +204,66 @@ class DistillConfig:
 
 
 @dataclass(frozen=True)
+class TeacherTrainConfig:
+    """Not in the paper: distillation of the label-free teacher (:mod:`flowcore.teacher`,
+    issue 16), after ZeroFlow. Every step also regresses, with weight ``weight``, the
+    teacher's forward flow of the augmented window (KISS-ICP ego flow on static cells, one
+    translation per moving cluster), as the multi-scale EPE weighted by the teacher's
+    confidence; the paper's objective keeps training beside it. The other fields are
+    :class:`flowcore.teacher.TeacherConfig`'s thresholds. ``margin_cells``: the teacher's
+    DIS and clusters are computed on the window plus this margin (clamped)."""
+
+    enabled: bool = False
+    weight: float = 1.0
+    margin_cells: int = 32
+    height_cut_m: float = 0.3
+    residual_cells: float = 1.5
+    min_cluster_cells: int = 8
+    move_cells: float = 1.0
+    agree_cells: float = 1.5
+    unexplained: bool = True
+    evidence: str = "warp"
+    warp_tol_m: float = 0.15
+    mover_flow: str = "dis"
+    grow_cells: int = 1
+
+    def __post_init__(self) -> None:
+        w = self.weight
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (0 <= w < 1e6):
+            raise ValueError(f"teacher.weight must be a number in [0, 1e6), got {w!r}")
+        m = self.margin_cells
+        if isinstance(m, bool) or not isinstance(m, int) or not (0 <= m <= 512):
+            raise ValueError(f"teacher.margin_cells must be an int in [0, 512], got {m!r}")
+        _ = self.labels  # validates the thresholds
+
+    @property
+    def labels(self):
+        from flowcore.teacher.flow import TeacherConfig
+
+        return TeacherConfig(
+            height_cut_m=self.height_cut_m,
+            residual_cells=self.residual_cells,
+            min_cluster_cells=self.min_cluster_cells,
+            move_cells=self.move_cells,
+            agree_cells=self.agree_cells,
+            unexplained=self.unexplained,
+            evidence=self.evidence,
+            warp_tol_m=self.warp_tol_m,
+            mover_flow=self.mover_flow,
+            grow_cells=self.grow_cells,
+        )
+
+
+@dataclass(frozen=True)
 class RunConfig:
     seed: int = 0
     log_every: int = 1
     checkpoint_every: int = 50
     num_threads: int = 0  # 0: leave torch's default
+    # Run the network's forward and backward passes under bfloat16 autocast (the losses
+    # stay float32): "auto" where the CPU has bf16 units (flowcore.model.precision; on an
+    # AVX-512 BF16 / AMX CPU a step's network part measured 2-5x faster), "on", "off".
+    bf16: str = "off"
     # Also keep RUN_DIR/step_NNNNNN.pt every this many steps (for choosing a checkpoint
     # by validation afterwards: training on the twin is not monotonic on twin 09).
     keep_every: int | None = None
@@ -218,6 +273,8 @@ class RunConfig:
     init_checkpoint: str | None = None
 
     def __post_init__(self) -> None:
+        if self.bf16 not in ("auto", "on", "off"):
+            raise ValueError(f"run.bf16 must be auto, on or off, got {self.bf16!r}")
         if self.keep_every is not None and (
             isinstance(self.keep_every, bool)
             or not isinstance(self.keep_every, int)
@@ -241,11 +298,21 @@ class TrainConfig:
     run: RunConfig = field(default_factory=RunConfig)
     proxy: ProxyConfig = field(default_factory=ProxyConfig)
     distill: DistillConfig = field(default_factory=DistillConfig)
+    teacher: TeacherTrainConfig = field(default_factory=TeacherTrainConfig)
 
     def __post_init__(self) -> None:
-        if self.distill.enabled and self.proxy.enabled:
+        used = [
+            n
+            for n, on in (
+                ("distill", self.distill.enabled),
+                ("proxy", self.proxy.enabled),
+                ("teacher", self.teacher.enabled),
+            )
+            if on
+        ]
+        if len(used) > 1:
             raise ValueError(
-                "distill and proxy are exclusive: a run uses one warm start or the other"
+                f"{' and '.join(used)} are exclusive: a run uses one extra target at most"
             )
 
 

@@ -22,7 +22,7 @@ from flowcore.frame import Sequence
 from flowcore.grid import GridConfig, compute_grid, normalise_layers
 from flowcore.grid.spec import GridSpec
 from flowcore.train.augment import PairAugmentation, rotate_points, sample_augmentation, shift_grid
-from flowcore.train.config import AugmentConfig, DataConfig, ProxyConfig
+from flowcore.train.config import AugmentConfig, DataConfig, ProxyConfig, TeacherTrainConfig
 
 
 def epoch_pair_index(position: int, n: int, seed: int) -> int:
@@ -45,9 +45,12 @@ class PairSource:
         sequences: Seq[Sequence] | None = None,
         cache_frames: int = 64,
         proxy: ProxyConfig = ProxyConfig(),
+        teacher: TeacherTrainConfig = TeacherTrainConfig(),
     ):
         self.spec, self.augment, self.grid_config = spec, augment, grid_config
         self.proxy = proxy
+        self.teacher = teacher
+        self._teacher_poses: dict[int, np.ndarray] = {}
         self.crop_cells = data.crop_cells
         if self.crop_cells is not None and self.crop_cells > min(spec.shape):
             raise ValueError(
@@ -60,8 +63,10 @@ class PairSource:
             sequences += [_open_replay(t, data.seed) for t in data.tracking_replay]
         self.sequences = list(sequences)
         self.pairs: list[tuple[int, int]] = []
+        self._frames_used: list[int] = []
         for k, seq in enumerate(self.sequences):
             n = min(len(seq), data.frames_per_sequence)
+            self._frames_used.append(n)
             self.pairs += [(k, i) for i in range(n - 1)]
         if not self.pairs:
             raise ValueError("no training pairs: every sequence has fewer than two frames")
@@ -93,12 +98,15 @@ class PairSource:
         crop_origin: tuple[int, int] | None = None,
         with_proxy: bool = False,
         with_reference: bool = False,
+        with_teacher: bool = False,
     ) -> tuple[np.ndarray, ...]:
         """Normalised layers (C,H,W) of both frames and their occupancy (1,H,W); with
         ``with_proxy`` also the proxy flows fw, bw (2,H,W) cells and weights (1,H,W)
         (:meth:`proxy_window`); with ``with_reference`` (instead) also the second frame's
         layers and occupancy WITHOUT the relative part of ``aug`` (the pair as it is, for
-        the distillation teacher: :mod:`flowcore.train.distill`).
+        the distillation teacher: :mod:`flowcore.train.distill`); with ``with_teacher``
+        (instead) also the label-free teacher's forward flow (2,H,W) cells and its
+        confidence on occupied cells (1,H,W) (:meth:`teacher_window`).
 
         With ``crop_origin`` (row, col) the window [row, row + crop_cells) x [col, col +
         crop_cells) of both frames' grids, so H = W = crop_cells.
@@ -120,7 +128,7 @@ class PairSource:
                 rotate_points(self.points(k, idx), yaw), self.spec, config=self.grid_config
             )
             x = shift_grid(normalise_layers(grid), rows, cols)
-            if with_proxy:
+            if with_proxy or with_teacher:
                 from flowcore.eval.baselines import layer_image_u8
 
                 images.append(shift_grid(layer_image_u8(grid)[None], rows, cols)[0])
@@ -131,9 +139,49 @@ class PairSource:
         (x1, o1), (x2, o2) = out[:2]
         if with_reference:
             return x1, x2, o1, o2, *out[2]
+        if with_teacher:
+            return (x1, x2, o1, o2, *self.teacher_window(k, i, aug, images, crop_origin, o1))
         if not with_proxy:
             return x1, x2, o1, o2
         return (x1, x2, o1, o2, *self.proxy_window(*images, crop_origin, o1, o2))
+
+    def teacher_motion(self, seq_k: int, i: int) -> np.ndarray:
+        """(4, 4) T_{i+1}_from_i of sequence ``seq_k`` from the teacher's odometry (KISS-ICP
+        over the frames this source uses, cached on disk)."""
+        if seq_k not in self._teacher_poses:
+            from flowcore.teacher.odometry import kiss_icp_poses
+
+            seq = self.sequences[seq_k]
+            self._teacher_poses[seq_k] = kiss_icp_poses(seq, range(0, self._frames_used[seq_k]))
+        P = self._teacher_poses[seq_k]
+        return np.linalg.inv(P[i + 1]) @ P[i]
+
+    def teacher_window(self, seq_k, i, aug, images, crop_origin, occ_1):
+        """The teacher's forward flow (2, h, w) float32 cells and confidence (1, h, w) on the
+        occupied frame-1 cells of the window at ``crop_origin`` (None: whole grid) of the
+        augmented pair; ``images``: both augmented full grids' (H, W) uint8 max-height
+        images (:mod:`flowcore.teacher.window`)."""
+        from flowcore.teacher.window import augmented_ego_flow, window_teacher
+
+        H, W = images[0].shape
+        n = self.crop_cells
+        r0, c0 = crop_origin if crop_origin is not None else (0, 0)
+        h, w = (n, n) if crop_origin is not None else (H, W)
+        m = self.teacher.margin_cells
+        region = (max(0, r0 - m), max(0, c0 - m), min(H, r0 + h + m), min(W, c0 + w + m))
+        ego = augmented_ego_flow(
+            self.teacher_motion(seq_k, i),
+            self.spec,
+            yaw_rad=aug.yaw_rad,
+            shift=(aug.shift_rows, aug.shift_cols),
+            relative_yaw_rad=aug.relative_yaw_rad,
+            relative_shift=(aug.relative_shift_rows, aug.relative_shift_cols),
+            region=region,
+        )
+        lab = window_teacher(
+            images[0], images[1], ego, region, (r0, c0, r0 + h, c0 + w), self.teacher.labels
+        )
+        return lab.flow, (lab.confidence[None] * occ_1).astype(np.float32)
 
     def proxy_window(self, image_1, image_2, crop_origin, occ_1, occ_2):
         """The classical flow (``proxy.method``) of two (H, W) uint8 max-height images in
@@ -173,13 +221,19 @@ class PairSource:
         world_size: int = 1,
         seed: int = 0,
         with_proxy: bool = False,
+        with_teacher: bool = False,
     ):
         """(g1, g2) (B, C, H, W) and occupancies (B, 1, H, W) of this step and rank; with
-        ``with_proxy`` then the proxy fw, bw (B, 2, H, W) and weights (B, 1, H, W)."""
+        ``with_proxy`` then the proxy fw, bw (B, 2, H, W) and weights (B, 1, H, W); with
+        ``with_teacher`` the teacher's flow (B, 2, H, W) and confidence (B, 1, H, W)."""
         items = []
         for k in range(batch_size):
             pair, aug, origin = self.draw((step * world_size + rank) * batch_size + k, seed)
-            items.append(self.sample(pair, aug, crop_origin=origin, with_proxy=with_proxy))
+            items.append(
+                self.sample(
+                    pair, aug, crop_origin=origin, with_proxy=with_proxy, with_teacher=with_teacher
+                )
+            )
         return tuple(torch.from_numpy(np.stack(parts)) for parts in zip(*items, strict=False))
 
     def draw(

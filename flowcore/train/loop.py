@@ -98,7 +98,11 @@ def _train(
         torch.set_num_threads(config.run.num_threads)
     torch.manual_seed(config.run.seed)  # identical initial weights on every rank
     source = source or PairSource(
-        config.data, config.grid, augment=config.augment, proxy=config.proxy
+        config.data,
+        config.grid,
+        augment=config.augment,
+        proxy=config.proxy,
+        teacher=config.teacher,
     )
     total = total_steps_for(config, len(source), info.world_size, steps)
     # The loss sees the training window. Its rigid fit is a full SE(2), so a window off
@@ -156,6 +160,9 @@ def _train(
     end = total if stop_after is None else min(total, start + stop_after)
     # recorded in every checkpoint: the run's name and training window (inference tiles)
     meta = {"name": config.name, "crop_cells": config.data.crop_cells}
+    use_bf16 = _use_bf16(config.run.bf16, dev)
+    if use_bf16 and info.is_main:
+        print(f"flowviz train: {config.name}: bf16 autocast on", file=sys.stderr)
     for step in range(start, end):
         t0 = time.perf_counter()
         frac = step / max(1, total)
@@ -174,12 +181,18 @@ def _train(
             dbatch = distill_batch(source, step, config.distill, **draw)
             batch = (dbatch.g1, dbatch.g2, dbatch.occ_1, dbatch.occ_2)
         else:
-            batch = source.batch(step, with_proxy=in_proxy, **draw)
+            batch = source.batch(
+                step, with_proxy=in_proxy, with_teacher=config.teacher.enabled, **draw
+            )
         g1, g2, occ1, occ2 = (t.to(dev) for t in batch[:4])
         g1b, g2b = blur_layers(g1, sigma), blur_layers(g2, sigma)
         net.train()
-        flows_fw = net(g1b, g2b)
-        flows_bw = net(g2b, g1b)
+        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=use_bf16):
+            flows_fw = net(g1b, g2b)
+            flows_bw = net(g2b, g1b)
+        if use_bf16:
+            flows_fw = [f.float() for f in flows_fw]
+            flows_bw = [f.float() for f in flows_bw]
         if in_proxy:
             result = _proxy_result(flows_fw, flows_bw, [t.to(dev) for t in batch[4:]], config)
         else:
@@ -193,6 +206,8 @@ def _train(
                 config=config.loss,
                 spec=loss_spec,
             )
+            if config.teacher.enabled:
+                result = _with_teacher(result, flows_fw, [t.to(dev) for t in batch[4:]], config)
             if teacher is not None:
                 result = _with_distill(
                     result, flows_fw, teacher, dbatch, g1b, occ1, sigma, config, dev
@@ -305,6 +320,35 @@ def _with_distill(result, flows_fw, teacher, dbatch, g1b, occ1, sigma, config, d
         "distill_kept": (weight.sum() / occupied).detach(),
     }
     return _StepResult(result.total + config.distill.weight * loss, terms)
+
+
+def _use_bf16(setting: str, dev: torch.device) -> bool:
+    """``run.bf16`` -> whether this run's network passes use bf16 autocast."""
+    if setting == "off":
+        return False
+    if setting == "on":
+        return True
+    from flowcore.model.precision import cpu_has_fast_bf16
+
+    return dev.type == "cpu" and cpu_has_fast_bf16()
+
+
+def _with_teacher(result, flows_fw, targets, config: TrainConfig) -> _StepResult:
+    """The paper's objective plus ``teacher.weight`` x the multi-scale EPE to the label-free
+    teacher's flow, weighted by its confidence (:class:`TeacherTrainConfig`)."""
+    from flowcore.losses.proxy import proxy_epe
+
+    target, confidence = targets
+    loss, epes = proxy_epe(
+        flows_fw, target, confidence, config.loss.pyramid_weights, blocks="weighted"
+    )
+    terms = {
+        **result.terms,
+        "teacher": loss.detach(),
+        "teacher_epe_cells": epes[0].detach(),
+        "teacher_confidence_mean": confidence.mean().detach(),
+    }
+    return _StepResult(result.total + config.teacher.weight * loss, terms)
 
 
 def _proxy_result(flows_fw, flows_bw, targets, config: TrainConfig) -> _StepResult:

@@ -1,0 +1,100 @@
+"""The teacher's ego motion: KISS-ICP (its default configuration) over a sequence's scans,
+computed once and cached on disk with a version key.
+
+Poses are T_world_from_lidar with the world at the first registered scan (KISS-ICP's own
+frame); only relative motions ``T_2_from_1 = inv(P_2) @ P_1`` are used.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from flowcore.fileio import atomic_write_bytes
+from flowcore.frame import Sequence
+from flowcore.paths import cache_dir
+
+ODOMETRY_VERSION = 1
+
+
+def _key(seq: Sequence, frames: range) -> str:
+    import kiss_icp
+
+    first = seq.frame(frames.start).points_lidar
+    h = hashlib.sha256()
+    h.update(
+        f"{ODOMETRY_VERSION}|{kiss_icp.__version__}|{seq.name}|{frames.start}|{frames.stop}".encode()
+    )
+    h.update(np.ascontiguousarray(first[:2000]).tobytes())
+    h.update(str(first.shape).encode())
+    return h.hexdigest()[:16]
+
+
+def _cache_path(seq: Sequence, frames: range) -> Path:
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in seq.name)[:64]
+    return (
+        cache_dir()
+        / "teacher"
+        / f"kiss_{safe}_{frames.start}_{frames.stop}_{_key(seq, frames)}.npy"
+    )
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Point file descriptor 1 at stderr for the block (KISS-ICP's C++ core prints there)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def kiss_icp_poses(seq: Sequence, frames: range, *, use_cache: bool = True) -> np.ndarray:
+    """(len(frames), 4, 4) float64 KISS-ICP poses of ``frames`` (registered in order from
+    ``frames.start``). Cached under ``$FLOWVIZ_CACHE/teacher``.
+
+    Raises:
+        ValueError: fewer than two frames, or KISS-ICP gave non-finite poses.
+    """
+    if len(frames) < 2 or frames.step != 1:
+        raise ValueError(f"need a contiguous range of at least two frames, got {frames}")
+    path = _cache_path(seq, frames) if use_cache else None
+    if path is not None and path.is_file():
+        poses = np.load(path)
+        if poses.shape == (len(frames), 4, 4) and np.isfinite(poses).all():
+            return poses
+    from kiss_icp.config import load_config
+    from kiss_icp.kiss_icp import KissICP
+
+    odom = KissICP(load_config(None))
+    no_timestamps = np.zeros(0)
+    poses = []
+    with _stdout_to_stderr():
+        for i in frames:
+            odom.register_frame(seq.frame(i).points_lidar[:, :3].astype(np.float64), no_timestamps)
+            poses.append(odom.last_pose.copy())
+    out = np.stack(poses)
+    if not np.isfinite(out).all():
+        raise ValueError(f"KISS-ICP gave non-finite poses on {seq.name} frames {frames}")
+    if path is not None:
+        import io
+
+        buf = io.BytesIO()
+        np.save(buf, out)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(path, buf.getvalue())
+    return out
+
+
+def relative_motions(poses: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) poses -> (N - 1, 4, 4) T_{k+1}_from_k."""
+    return np.stack([np.linalg.inv(poses[k + 1]) @ poses[k] for k in range(len(poses) - 1)])
