@@ -104,6 +104,7 @@ def run(*, repeats: int = 7, seq: str = "09", with_viewer: bool = True) -> dict:
             "grid_cells": state.pipeline().spec.size,
             "tile_cells": state.pipeline().tile_cells,
             "bf16_autocast": state.pipeline().bf16_autocast,
+            "bf16": state.pipeline().bf16_autocast,
             "includes_viewer_redraw": viewer is not None,
             "switch_uncached_ms": uncached_ms,
             "switch_cached_ms": cached_ms,
