@@ -54,8 +54,10 @@ class BackendConfig:
     mask_bias_init: float = 2.0
 
     def __post_init__(self) -> None:
-        if not isinstance(self.width, int) or self.width < 1:
+        if isinstance(self.width, bool) or not isinstance(self.width, int) or self.width < 1:
             raise ValueError(f"width must be a positive int, got {self.width!r}")
+        if self.width > 1024:
+            raise ValueError(f"width must be <= 1024 (conv1 channels), got {self.width}")
         if not self.flow_scale_px > 0:
             raise ValueError(f"flow_scale_px must be > 0, got {self.flow_scale_px}")
 

@@ -114,8 +114,8 @@ class CameraLossConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not self.pyramid_weights or any(not w >= 0 for w in self.pyramid_weights):
             raise ValueError(f"pyramid_weights must be >= 0, got {self.pyramid_weights}")
-        if self.census_radius < 1:
-            raise ValueError(f"census_radius must be >= 1, got {self.census_radius}")
+        if self.census_radius < 1 or self.census_radius > 16:
+            raise ValueError(f"census_radius must be in 1 ... 16, got {self.census_radius}")
 
 
 @dataclass(frozen=True)

@@ -20,9 +20,9 @@ from typing import Any
 
 from flowcore.camera.backend import BackendConfig
 from flowcore.camera.frontend import CameraLossConfig
-from flowcore.config_io import dump_yaml, from_dict, load_yaml, to_dict
+from flowcore.config_io import check_int, check_number, dump_yaml, from_dict, load_yaml, to_dict
 from flowcore.model.config import ModelConfig
-from flowcore.train.config import RunConfig
+from flowcore.train.config import LR_RANGE, MAX_BATCH, MAX_SEED, RunConfig, check_seq_ids
 
 MODALITY = "camera"
 STAGES = ("proxy", "frontend", "backend", "joint")
@@ -49,14 +49,24 @@ class CameraDataConfig:
     crop_hw: tuple[int, int] = (128, 256)
 
     def __post_init__(self) -> None:
+        check_seq_ids("data.twin_sequences", self.twin_sequences, twin=True)
+        object.__setattr__(self, "twin_sequences", tuple(self.twin_sequences))
         if not self.twin_sequences:
             raise ValueError("data.twin_sequences must name at least one sequence")
-        if not isinstance(self.frames_per_sequence, int) or self.frames_per_sequence < 2:
+        if (
+            isinstance(self.frames_per_sequence, bool)
+            or not isinstance(self.frames_per_sequence, int)
+            or self.frames_per_sequence < 2
+        ):
             raise ValueError(
                 f"data.frames_per_sequence must be an int >= 2, got {self.frames_per_sequence!r}"
             )
-        if len(self.crop_hw) != 2 or any(int(v) < 32 for v in self.crop_hw):
+        check_int("data.seed", self.seed, lo=0, hi=MAX_SEED)
+        check_number("data.camera_scale", self.camera_scale, lo=0.0, hi=1.0, lo_open=True)
+        if len(self.crop_hw) != 2:
             raise ValueError(f"data.crop_hw must be two sizes >= 32 px, got {self.crop_hw!r}")
+        for i, v in enumerate(self.crop_hw):
+            check_int(f"data.crop_hw[{i}]", v, lo=32, hi=4096)
 
 
 @dataclass(frozen=True)
@@ -82,11 +92,16 @@ class CameraScheduleConfig:
                 raise ValueError(f"schedule.{name} must be an int >= 0, got {v!r}")
         if self.total_steps < 1:
             raise ValueError("the schedule has no steps: every stage has 0")
-        if not isinstance(self.batch_size, int) or self.batch_size < 1:
-            raise ValueError(f"schedule.batch_size must be an int >= 1, got {self.batch_size!r}")
-        for name in ("lr_proxy", "lr_frontend", "lr_backend", "lr_joint", "grad_clip_norm"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"schedule.{name} must be > 0, got {getattr(self, name)!r}")
+        check_int("schedule.batch_size", self.batch_size, lo=1, hi=MAX_BATCH)
+        for name in ("lr_proxy", "lr_frontend", "lr_backend", "lr_joint"):
+            check_number(f"schedule.{name}", getattr(self, name), lo=LR_RANGE[0], hi=LR_RANGE[1])
+        check_number("schedule.grad_clip_norm", self.grad_clip_norm, lo=0.0, lo_open=True)
+        betas = tuple(self.betas)
+        if len(betas) != 2:
+            raise ValueError(f"schedule.betas: must be two numbers, got {self.betas!r}")
+        for i, b in enumerate(betas):
+            check_number(f"schedule.betas[{i}]", b, lo=0.0, hi=1.0, hi_open=True)
+        object.__setattr__(self, "betas", betas)
 
     @property
     def stage_steps(self) -> tuple[int, ...]:
@@ -145,11 +160,16 @@ def is_camera_config(data: dict[str, Any]) -> bool:
 def load_camera_train_config(path: str | Path) -> CameraTrainConfig:
     """Read a camera YAML config strictly (unknown keys anywhere are errors naming the key)."""
     from flowcore.errors import DataFormatError
+    from flowcore.model.memory import check_training_memory
 
+    data = load_yaml(path)
     try:
-        return from_dict(CameraTrainConfig, load_yaml(path))
+        config = from_dict(CameraTrainConfig, data)
+        cells = max(config.data.crop_hw)
+        check_training_memory(config.model, batch=config.schedule.batch_size, cells=cells)
     except (TypeError, ValueError) as exc:
         raise DataFormatError(path, str(exc)) from None
+    return config
 
 
 def save_camera_train_config(config: CameraTrainConfig, path: str | Path) -> None:

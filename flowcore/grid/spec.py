@@ -14,6 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# Cells per side a grid may have: 16,384^2 cells x 5 float32 layers is 5.4 GB per grid.
+MAX_GRID_CELLS = 16384
+
 
 @dataclass(frozen=True)
 class GridSpec:
@@ -28,6 +31,12 @@ class GridSpec:
     cell_m: float = 0.15
 
     def __post_init__(self) -> None:
+        for name in ("extent_m", "cell_m"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+                raise ValueError(f"{name} must be a number, got {v!r}")
+            if not np.isfinite(v):
+                raise ValueError(f"{name} must be finite, got {v!r}")
         if not (self.extent_m > 0 and self.cell_m > 0):
             raise ValueError(
                 f"extent_m and cell_m must be positive, got {self.extent_m}, {self.cell_m}"
@@ -35,6 +44,11 @@ class GridSpec:
         n = self.extent_m / self.cell_m
         if abs(n - round(n)) > 1e-6:
             raise ValueError(f"extent_m={self.extent_m} is not a multiple of cell_m={self.cell_m}")
+        if n > MAX_GRID_CELLS:
+            raise ValueError(
+                f"extent_m / cell_m = {n:.0f} cells per side, more than the limit of "
+                f"{MAX_GRID_CELLS} (the paper's grid has 400)"
+            )
 
     @property
     def size(self) -> int:

@@ -144,7 +144,7 @@ class LossConfig:
         """Strict: unknown keys raise ValueError; missing keys take the defaults."""
         from flowcore.config_io import from_dict
 
-        return from_dict(cls, data)
+        return from_dict(cls, data, where="LossConfig")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain builtins (tuples as lists), for YAML and JSON."""

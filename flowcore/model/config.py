@@ -8,6 +8,7 @@ the finest flow is at 1/2 instead of 1/4 of the grid resolution.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -47,6 +48,14 @@ class ModelConfig:
         for name in ("reduced_field", "half_res", "corr_normalise"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"ModelConfig.{name} must be a bool, got {getattr(self, name)!r}")
+        for name in ("in_channels", "max_displacement", "corr_stride"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise ValueError(f"ModelConfig.{name} must be an int, got {v!r}")
+        for name in ("width_mult", "leaky_slope"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"ModelConfig.{name} must be a finite number, got {v!r}")
         if not isinstance(self.in_channels, int) or self.in_channels < 1:
             raise ValueError(
                 f"ModelConfig.in_channels must be a positive int, got {self.in_channels!r}"

@@ -13,10 +13,39 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from flowcore.config_io import dump_yaml, from_dict, load_yaml, to_dict
+from flowcore.config_io import check_int, check_number, dump_yaml, from_dict, load_yaml, to_dict
 from flowcore.grid.spec import GridSpec
 from flowcore.losses.config import LossConfig
 from flowcore.model.config import ModelConfig
+
+# Bounds of a sane configuration (refused at load, before any work). A learning rate
+# outside them is a typo (the shipped configs use 1e-5 ... 1e-3), a batch beyond
+# MAX_BATCH does not fit this machine's memory with any grid, and a seed must be a
+# non-negative 64-bit int (numpy's generators refuse negative seeds).
+LR_RANGE = (1e-10, 1.0)
+MAX_BATCH = 1024
+MAX_SEED = 2**63 - 1
+MAX_THREADS = 1024
+MAX_BLUR_SIGMA_CELLS = 64.0
+MAX_FRAMES_PER_SEQUENCE = 1_000_000
+
+
+def check_seq_ids(key: str, ids: tuple, *, twin: bool) -> None:
+    """Each of ``ids`` a well-formed sequence id (twin: 00-21; tracking: NNNN)."""
+    import re
+
+    from flowcore.sources import TWIN_IDS
+
+    if isinstance(ids, str) or not isinstance(ids, (list, tuple)):
+        raise ValueError(
+            f"{key}: must be a list of sequence ids, got {ids!r}"
+            + (f" (write [{ids!r}] for one sequence)" if isinstance(ids, str) else "")
+        )
+    for i, seq in enumerate(ids):
+        if twin and seq not in TWIN_IDS:
+            raise ValueError(f"{key}[{i}]: no twin sequence {seq!r}; twin ids are '00' to '21'")
+        if not twin and not (isinstance(seq, str) and re.fullmatch(r"\d{4}", seq)):
+            raise ValueError(f"{key}[{i}]: a tracking sequence id is 4 digits, got {seq!r}")
 
 
 @dataclass(frozen=True)
@@ -26,6 +55,12 @@ class BlurConfig:
     enabled: bool = True
     sigma_start_cells: float = 2.0
     sigma_end_cells: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ValueError(f"blur.enabled: must be a bool, got {self.enabled!r}")
+        for name in ("sigma_start_cells", "sigma_end_cells"):
+            check_number(f"blur.{name}", getattr(self, name), lo=0.0, hi=MAX_BLUR_SIGMA_CELLS)
 
     def sigma_at(self, progress: float) -> float:
         """Sigma (cells) at training progress in [0, 1]; 0 when disabled."""
@@ -55,6 +90,8 @@ class AugmentConfig:
     relative_shift_cells: int = 0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ValueError(f"augment.enabled: must be a bool, got {self.enabled!r}")
         if (
             isinstance(self.relative_shift_cells, bool)
             or not isinstance(self.relative_shift_cells, int)
@@ -67,6 +104,7 @@ class AugmentConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0:
                 raise ValueError(f"augment.{name} must be a number >= 0, got {v!r}")
+            check_number(f"augment.{name}", v, lo=0.0)
 
 
 @dataclass(frozen=True)
@@ -86,6 +124,15 @@ class DataConfig:
     crop_cells: int | None = None
 
     def __post_init__(self) -> None:
+        check_seq_ids("data.twin_sequences", self.twin_sequences, twin=True)
+        check_seq_ids("data.tracking_replay", self.tracking_replay, twin=False)
+        object.__setattr__(self, "twin_sequences", tuple(self.twin_sequences))
+        object.__setattr__(self, "tracking_replay", tuple(self.tracking_replay))
+        # a pair needs two frames
+        check_int(
+            "data.frames_per_sequence", self.frames_per_sequence, lo=2, hi=MAX_FRAMES_PER_SEQUENCE
+        )
+        check_int("data.seed", self.seed, lo=0, hi=MAX_SEED)
         if self.crop_cells is not None and (
             isinstance(self.crop_cells, bool)
             or not isinstance(self.crop_cells, int)
@@ -117,6 +164,23 @@ class ScheduleConfig:
     weight_decay: float = 0.0
     betas: tuple[float, float] = (0.9, 0.999)
     grad_clip_norm: float = 10.0
+
+    def __post_init__(self) -> None:
+        check_int("schedule.batch_size", self.batch_size, lo=1, hi=MAX_BATCH)
+        check_number("schedule.lr", self.lr, lo=LR_RANGE[0], hi=LR_RANGE[1])
+        check_int("schedule.lr_constant_epochs", self.lr_constant_epochs, lo=0)
+        check_int("schedule.lr_halve_every_epochs", self.lr_halve_every_epochs, lo=1)
+        check_int("schedule.epochs", self.epochs, lo=1)
+        if self.max_steps is not None:
+            check_int("schedule.max_steps", self.max_steps, lo=1)
+        check_number("schedule.weight_decay", self.weight_decay, lo=0.0, hi=1.0)
+        betas = tuple(self.betas)
+        if len(betas) != 2:
+            raise ValueError(f"schedule.betas: must be two numbers, got {self.betas!r}")
+        for i, b in enumerate(betas):
+            check_number(f"schedule.betas[{i}]", b, lo=0.0, hi=1.0, hi_open=True)
+        object.__setattr__(self, "betas", betas)
+        check_number("schedule.grad_clip_norm", self.grad_clip_norm, lo=0.0, lo_open=True)
 
     def lr_at(self, progress: float) -> float:
         """Learning rate at training progress in [0, 1] (fraction of ``epochs``)."""
@@ -153,8 +217,7 @@ class ProxyConfig:
                 raise ValueError(f"proxy.{name} must be an int >= 0, got {v!r}")
         if self.method == "none" and self.steps:
             raise ValueError("proxy.steps > 0 needs a proxy.method (farneback or dis)")
-        if not self.lr > 0:
-            raise ValueError(f"proxy.lr must be > 0, got {self.lr!r}")
+        check_number("proxy.lr", self.lr, lo=LR_RANGE[0], hi=LR_RANGE[1])
 
     @property
     def enabled(self) -> bool:
@@ -184,6 +247,8 @@ class DistillConfig:
     residual_max: float = 0.1
 
     def __post_init__(self) -> None:
+        check_number("distill.weight", self.weight, lo=0.0)
+        check_number("distill.residual_max", self.residual_max, lo=0.0, lo_open=True)
         if not (self.weight >= 0 and self.residual_max > 0):
             raise ValueError(
                 f"distill.weight must be >= 0 and residual_max > 0, got {self.weight!r}, {self.residual_max!r}"
@@ -218,6 +283,10 @@ class RunConfig:
     init_checkpoint: str | None = None
 
     def __post_init__(self) -> None:
+        check_int("run.seed", self.seed, lo=0, hi=MAX_SEED)
+        check_int("run.log_every", self.log_every, lo=1)
+        check_int("run.checkpoint_every", self.checkpoint_every, lo=1)
+        check_int("run.num_threads", self.num_threads, lo=0, hi=MAX_THREADS)  # 0: default
         if self.keep_every is not None and (
             isinstance(self.keep_every, bool)
             or not isinstance(self.keep_every, int)
@@ -243,6 +312,13 @@ class TrainConfig:
     distill: DistillConfig = field(default_factory=DistillConfig)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"name: must be a non-empty string, got {self.name!r}")
+        if self.data.crop_cells is not None and self.data.crop_cells > self.grid.size:
+            raise ValueError(
+                f"data.crop_cells: {self.data.crop_cells} is larger than the grid "
+                f"({self.grid.size} cells per side)"
+            )
         if self.distill.enabled and self.proxy.enabled:
             raise ValueError(
                 "distill and proxy are exclusive: a run uses one warm start or the other"
@@ -252,12 +328,16 @@ class TrainConfig:
 def load_train_config(path: str | Path) -> TrainConfig:
     """Read a YAML config strictly (unknown keys anywhere are errors naming the key)."""
     from flowcore.errors import DataFormatError
+    from flowcore.model.memory import check_training_memory
 
     data = load_yaml(path)
     try:
-        return from_dict(TrainConfig, data)
+        config = from_dict(TrainConfig, data)
+        crop = config.data.crop_cells or config.grid.size
+        check_training_memory(config.model, batch=config.schedule.batch_size, cells=crop)
     except (TypeError, ValueError) as exc:
         raise DataFormatError(path, str(exc)) from None
+    return config
 
 
 def train_config_to_dict(config: TrainConfig) -> dict[str, Any]:
