@@ -134,8 +134,14 @@ class FlowPipeline:
         extra = ckpt.extra
         if "loss_config" in extra and "loss_config" not in kwargs:
             from flowcore.config_io import from_dict
+            from flowcore.train.checkpoint import CheckpointError
 
-            kwargs["loss_config"] = from_dict(LossConfig, extra["loss_config"])
+            try:
+                kwargs["loss_config"] = from_dict(LossConfig, extra["loss_config"])
+            except (TypeError, ValueError) as exc:
+                raise CheckpointError(
+                    f"{path}: loss config in checkpoint is invalid: {exc}"
+                ) from None
         if "tile_cells" not in kwargs:
             kwargs["tile_cells"] = default_tile_cells(extra.get("crop_cells"), model.total_stride)
         return cls(model=model, model_config=ckpt.model_config, checkpoint_path=path, **kwargs)

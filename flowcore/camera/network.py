@@ -26,7 +26,12 @@ from flowcore.config_io import from_dict, to_dict
 from flowcore.errors import FlowvizError
 from flowcore.losses.objective import upsample_flow
 from flowcore.model import FlowNetC, ModelConfig
-from flowcore.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from flowcore.train.checkpoint import (
+    CheckpointError,
+    check_tensor_dict,
+    load_checkpoint,
+    save_checkpoint,
+)
 
 KIND = "camera"
 DEFAULT_CAMERA_NAME = "camera.pt"
@@ -98,6 +103,7 @@ def load_camera_checkpoint(path: str | Path):
     state = ckpt.extra.get("backend_state")
     if not isinstance(state, dict) or not state:
         raise CheckpointError(f"{path}: checkpoint has no backend weights")
+    check_tensor_dict(Path(path), "backend_state", state)
     state = {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
     if any(v.is_floating_point() and not torch.isfinite(v).all() for v in state.values()):
         raise CheckpointError(f"{path}: checkpoint has non-finite backend weights")

@@ -21,6 +21,7 @@ from flowcore.config_io import from_dict, to_dict
 from flowcore.errors import FlowvizError
 from flowcore.fileio import atomic_write_bytes
 from flowcore.model.config import ModelConfig
+from flowcore.model.memory import check_model_memory
 
 CHECKPOINT_FORMAT = "flowviz-checkpoint-v1"
 
@@ -88,6 +89,10 @@ def load_checkpoint(
         model_config = from_dict(ModelConfig, payload["model_config"])
     except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{path}: model config in checkpoint is invalid: {exc}") from None
+    try:
+        check_model_memory(model_config)  # before anything is built from it
+    except ValueError as exc:
+        raise CheckpointError(f"{path}: {exc}") from None
     if expect_model is not None and model_config != expect_model:
         diff = {
             k: (v, getattr(expect_model, k))
@@ -100,6 +105,8 @@ def load_checkpoint(
     state = payload.get("model_state")
     if not isinstance(state, dict) or not state:
         raise CheckpointError(f"{path}: checkpoint has no model weights")
+    check_tensor_dict(path, "model_state", state)
+    check_extra(path, payload)
     bad = [
         k
         for k, v in state.items()
@@ -114,6 +121,39 @@ def load_checkpoint(
     return LoadedCheckpoint(model_config, state, extra, path, hashlib.sha256(raw).hexdigest())
 
 
+def check_tensor_dict(path: Path, what: str, state: dict) -> None:
+    """CheckpointError unless ``state`` maps strings to tensors (a crafted file may hold
+    ``{"a": 1}``, which unpickles under ``weights_only`` and then fails as an int)."""
+    for k, v in state.items():
+        if not isinstance(k, str):
+            raise CheckpointError(f"{path}: {what} has a key that is not a name: {k!r}"[:200])
+        if not torch.is_tensor(v):
+            raise CheckpointError(
+                f"{path}: {what}[{k!r}] is not a tensor but {type(v).__name__}"[:200]
+            )
+
+
+def check_extra(path: Path, payload: dict) -> None:
+    """CheckpointError for a recorded field of the wrong type or range (``crop_cells``,
+    ``step``, ``name``, ``optimizer``), so that no later use of it fails."""
+    crop = payload.get("crop_cells")
+    if crop is not None and (isinstance(crop, bool) or not isinstance(crop, int) or crop < 16):
+        raise CheckpointError(
+            f"{path}: crop_cells in checkpoint must be an int >= 16 or None, got {crop!r}"[:200]
+        )
+    step = payload.get("step")
+    if step is not None and (isinstance(step, bool) or not isinstance(step, int) or step < 0):
+        raise CheckpointError(f"{path}: step in checkpoint must be an int >= 0, got {step!r}"[:200])
+    name = payload.get("name")
+    if name is not None and not isinstance(name, str):
+        raise CheckpointError(f"{path}: name in checkpoint must be a string, got {name!r}"[:200])
+    opt = payload.get("optimizer")
+    if opt is not None and not (
+        isinstance(opt, dict) and isinstance(opt.get("state"), dict) and "param_groups" in opt
+    ):
+        raise CheckpointError(f"{path}: optimiser state in checkpoint is malformed")
+
+
 def load_model(
     path: str | Path, *, expect_model: ModelConfig | None = None
 ) -> tuple[torch.nn.Module, LoadedCheckpoint]:
@@ -124,7 +164,7 @@ def load_model(
     model = build_model(ckpt.model_config)
     try:
         model.load_state_dict(ckpt.model_state, strict=True)
-    except RuntimeError as exc:
+    except (RuntimeError, TypeError, ValueError) as exc:
         first = str(exc).splitlines()[0]
         raise CheckpointError(f"{path}: weights do not fit the network: {first}") from None
     model.eval()
