@@ -39,3 +39,52 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _os_reason(exc: OSError) -> str:
+    return exc.strerror or type(exc).__name__
+
+
+def ensure_writable_dir(path: str | Path) -> Path:
+    """Create folder ``path`` (and its parents) and prove a file can be made in it.
+
+    Raises FlowvizError ``PATH: cannot write here (REASON)`` for a read-only file
+    system, a folder without write permission, or a path under a regular file, before
+    any work is done. A full disk shows only when bytes are written: see
+    :func:`output_errors`.
+    """
+    from flowcore.errors import FlowvizError
+
+    path = Path(path)
+    try:
+        if path.exists() and not path.is_dir():
+            raise FlowvizError(f"{path}: exists and is not a folder")
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".flowviz-write-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise FlowvizError(
+            f"{exc.filename or path}: cannot write here ({_os_reason(exc)})"
+        ) from None
+    return path
+
+
+class output_errors:  # noqa: N801 (used as a context manager, like contextlib's)
+    """``with output_errors(OUT):`` turns an OSError into FlowvizError
+    ``PATH: cannot write the outputs (REASON)``, naming the file the OS names or OUT
+    (e.g. ``No space left on device``, ``Read-only file system``)."""
+
+    def __init__(self, out: str | Path):
+        self.out = Path(out)
+
+    def __enter__(self) -> output_errors:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc is None or not isinstance(exc, OSError):
+            return False
+        from flowcore.errors import FlowvizError
+
+        where = exc.filename or self.out
+        raise FlowvizError(f"{where}: cannot write the outputs ({_os_reason(exc)})") from None

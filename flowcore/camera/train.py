@@ -121,9 +121,9 @@ def train_camera(
             raise FlowvizError(f"{ckpt_path}: made for another model than {out_dir}/config.yaml")
         frontend.load_state_dict(net.frontend.state_dict())
         backend.load_state_dict(net.backend.state_dict())
-        opt_f.load_state_dict(ckpt.extra["optimizer"])
-        opt_b.load_state_dict(ckpt.extra["optimizer_backend"])
-        start = int(ckpt.extra["step"])
+        from flowcore.train.resume import resume_state
+
+        start = resume_state(ckpt, {"optimizer": opt_f, "optimizer_backend": opt_b})
     elif config.run.init_checkpoint is not None:
         net, _ = load_camera_checkpoint(config.run.init_checkpoint)
         frontend.load_state_dict(net.frontend.state_dict())

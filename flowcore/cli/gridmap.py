@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from flowcore.errors import FlowvizError
+from flowcore.fileio import ensure_writable_dir, output_errors
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -40,23 +41,29 @@ def run(args: argparse.Namespace) -> int:
     out = args.out
     if out.suffix != ".npz":
         raise FlowvizError(f"{out}: output must end in .npz")
+    if out.is_dir():
+        raise FlowvizError(f"{out}: is a folder, expected an .npz file to write")
+    ensure_writable_dir(out.parent)
+    if args.png is not None:
+        ensure_writable_dir(args.png)
     points = read_velodyne_bin(args.scan)
     grid = compute_grid(points, spec)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(
-        out,
-        layers=grid.layers,
-        layer_names=np.array(grid.layer_names),
-        observed=grid.observed.astype(np.uint8),
-        ground_z_lidar=grid.ground_z_lidar,
-        extent_m=np.float64(spec.extent_m),
-        cell_m=np.float64(spec.cell_m),
-    )
+    with output_errors(out):
+        np.savez_compressed(
+            out,
+            layers=grid.layers,
+            layer_names=np.array(grid.layer_names),
+            observed=grid.observed.astype(np.uint8),
+            ground_z_lidar=grid.ground_z_lidar,
+            extent_m=np.float64(spec.extent_m),
+            cell_m=np.float64(spec.cell_m),
+        )
     pngs = []
     if args.png is not None:
         from flowcore.grid.render import save_layer_pngs
 
-        pngs = [str(p) for p in save_layer_pngs(grid, args.png)]
+        with output_errors(args.png):
+            pngs = [str(p) for p in save_layer_pngs(grid, args.png)]
     count = grid.layer("count")
     summary = {
         "scan": str(args.scan),

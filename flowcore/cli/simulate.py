@@ -85,17 +85,21 @@ def run(args: argparse.Namespace) -> int:
         if not 0.0 < camera_scale <= 1.0:  # NaN fails too
             raise FlowvizError(f"--camera-scale must be in (0, 1], got {args.camera_scale}")
     replay = None if args.replay_tracking is None else (args.replay_tracking, args.tracking_seq)
+    from flowcore.fileio import ensure_writable_dir, output_errors
+
+    ensure_writable_dir(args.out)
     t0 = time.perf_counter()
-    root = write_sequence(
-        args.seq,
-        args.out,
-        args.frames,
-        args.seed,
-        poses_path=args.poses,
-        replay=replay,
-        progress=True,
-        camera_scale=camera_scale,
-    )
+    with output_errors(args.out):
+        root = write_sequence(
+            args.seq,
+            args.out,
+            args.frames,
+            args.seed,
+            poses_path=args.poses,
+            replay=replay,
+            progress=True,
+            camera_scale=camera_scale,
+        )
     seconds = time.perf_counter() - t0
     summary = {
         "out": str(root),

@@ -1,10 +1,12 @@
-"""``flowviz train --config CONFIG.yaml --out RUN_DIR [--steps N] [--device cpu|cuda] [--resume]
-[--init CHECKPOINT]``.
+"""``flowviz train --config CONFIG.yaml --out RUN_DIR [--steps N] [--device cpu|cuda] [--resume
+[--force]] [--init CHECKPOINT]``.
 
 Writes RUN_DIR/config.yaml (the config used), RUN_DIR/train_log.jsonl (one JSON per logged
 step: step, loss, each loss term), RUN_DIR/checkpoint.pt (latest, atomic) and
-RUN_DIR/final.pt. Under ``torchrun --nproc_per_node N`` it trains with DDP; rank 0 logs
-and saves. A config name without a path (``id3``) means the config shipped with the package.
+RUN_DIR/final.pt. ``--resume`` refuses a config that differs from RUN_DIR/config.yaml
+unless ``--force``; every resume appends a record to RUN_DIR/resume_log.jsonl (step,
+changed keys). Stale ``.NAME.tmp-*`` files of a killed write are removed at start.
+Under ``torchrun --nproc_per_node N`` it trains with DDP; rank 0 logs and saves. A config name without a path (``id3``) means the config shipped with the package.
 A config with ``modality: camera`` (``camera_cpu``) trains the camera networks instead
 (:mod:`flowcore.camera.train`: frontend, backend, joint stages; CPU only, no DDP).
 """
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -31,6 +34,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="end this invocation after N steps (resume later)",
     )
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.pt")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="with --resume: resume even if the config differs from RUN_DIR/config.yaml "
+        "(the change is recorded in RUN_DIR/resume_log.jsonl)",
+    )
     p.add_argument("--seed", type=int, default=None, help="override run.seed")
     p.add_argument(
         "--init",
@@ -77,24 +86,50 @@ def run(args: argparse.Namespace) -> int:
         config = dataclasses.replace(config, run=run_cfg)
     if args.steps is not None and args.steps <= 0:
         raise FlowvizError(f"--steps must be positive, got {args.steps}")
+    if args.force and not args.resume:
+        raise FlowvizError("--force goes with --resume (it accepts a changed config)")
     if args.out.exists() and not args.out.is_dir():
         raise FlowvizError(f"{args.out}: exists and is not a folder")
     if (args.out / "checkpoint.pt").exists() and not args.resume:
         raise FlowvizError(
             f"{args.out}: holds a run already; pass --resume to continue it or choose another --out"
         )
+    from flowcore.config_io import to_dict
+    from flowcore.fileio import ensure_writable_dir, output_errors
+    from flowcore.train.resume import check_resume_config, record_resume, remove_stale_temp_files
+
+    main_rank = os.environ.get("RANK", "0") == "0"  # torchrun: every rank runs this
+    if main_rank:
+        ensure_writable_dir(args.out)
+    resuming = args.resume and (args.out / "checkpoint.pt").is_file()
+    changes = check_resume_config(args.out, to_dict(config), force=args.force) if resuming else {}
+    if main_rank:
+        with output_errors(args.out):
+            remove_stale_temp_files(args.out)
+            if resuming:
+                from flowcore.train.checkpoint import load_checkpoint
+
+                step = load_checkpoint(args.out / "checkpoint.pt").extra.get("step", 0)
+                record_resume(args.out, step=step, changes=changes, forced=bool(changes))
+        if changes:
+            print(
+                f"flowviz train: warning: resuming {args.out} with a changed config "
+                f"({', '.join(changes)}), recorded in resume_log.jsonl",
+                file=sys.stderr,
+            )
     common = dict(
         steps=args.steps,
         resume=args.resume,
         progress=not args.no_progress,
         stop_after=args.stop_after,
     )
-    if camera:
-        from flowcore.camera.train import train_camera
+    with output_errors(args.out):
+        if camera:
+            from flowcore.camera.train import train_camera
 
-        summary = train_camera(config, args.out, **common)
-    else:
-        summary = train(config, args.out, device=args.device, **common)
+            summary = train_camera(config, args.out, **common)
+        else:
+            summary = train(config, args.out, device=args.device, **common)
     if args.json:
         print(
             json.dumps(

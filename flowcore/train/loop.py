@@ -120,9 +120,10 @@ def _train(
     ckpt_path = out_dir / LATEST
     if resume and ckpt_path.is_file():
         ckpt = load_checkpoint(ckpt_path, expect_model=config.model)
+        from flowcore.train.resume import resume_state
+
         model.load_state_dict(ckpt.model_state)
-        opt.load_state_dict(ckpt.extra["optimizer"])
-        start = int(ckpt.extra["step"])
+        start = resume_state(ckpt, {"optimizer": opt})
     else:
         if resume and info.is_main:
             print(
