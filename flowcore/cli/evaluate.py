@@ -12,7 +12,6 @@ scored in the same frame and with the same metrics; EPE in pixels there (``units
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -84,7 +83,9 @@ def _report(args: argparse.Namespace, out: dict, frames: range, *, epe_unit: str
         }
     )
     if args.json:
-        print(json.dumps(out))
+        from flowcore.jsonsafe import dumps_finite
+
+        print(dumps_finite(out))  # inf/NaN -> null, each named in "notes"
         return 0
     print(format_table(out["rows"], epe_unit=epe_unit))
     if out["comparison"]:

@@ -20,6 +20,10 @@ from flowcore.kitti._textio import (
 )
 
 RIGID_TOL = 1e-3  # KITTI writes poses with 7 significant digits; R^T R - I stays ~1e-6
+# A translation this far from the first frame's origin (10,000 km) is not a drive: a value
+# like 1e308 is finite when read but overflows to inf in every metric computed from it
+# (ATE, RPE, drift), which then reach JSON as Infinity. KITTI's longest drive is 5 km.
+MAX_TRANSLATION_M = 1e7
 
 
 def rigidity_problem(R: np.ndarray, *, tol: float = RIGID_TOL) -> str | None:
@@ -93,6 +97,13 @@ def read_poses_indexed(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         problem = rigidity_problem(T[:3, :3])
         if problem:
             raise DataFormatError(p, problem, line=line)
+        if np.abs(T[:3, 3]).max() > MAX_TRANSLATION_M:
+            raise DataFormatError(
+                p,
+                f"translation {[float(f'{v:.6g}') for v in T[:3, 3]]} m is beyond "
+                f"{MAX_TRANSLATION_M:g} m, not a plausible pose (metrics would overflow)",
+                line=line,
+            )
         indices.append(idx)
         poses.append(T)
     poses_arr = np.stack(poses) if poses else np.zeros((0, 4, 4))
@@ -121,6 +132,8 @@ def _check_poses(poses: np.ndarray) -> np.ndarray:
         raise ValueError(f"poses must be (T, 4, 4), got {arr.shape}")
     if not np.isfinite(arr).all():
         raise ValueError("poses contain NaN or infinite values")
+    if arr.size and np.abs(arr[:, :3, 3]).max() > MAX_TRANSLATION_M:
+        raise ValueError(f"poses have a translation beyond {MAX_TRANSLATION_M:g} m")
     for i, T in enumerate(arr):
         if not np.allclose(T[3], (0, 0, 0, 1)):
             raise ValueError(f"pose {i} has bottom row {T[3].tolist()}, expected [0, 0, 0, 1]")
