@@ -50,8 +50,13 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, *, where: str = "") -> 
         kwargs[f.name] = check_type(data[f.name], hints[f.name], key)
     try:
         return cls(**kwargs)
-    except TypeError as exc:
-        raise ValueError(f"{where or cls.__name__}: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        msg = str(exc)
+        if where and not msg.startswith(where):
+            msg = f"{where}: {msg}"  # the section, when the class's own message lacks it
+        elif not where and isinstance(exc, TypeError):
+            msg = f"{cls.__name__}: {msg}"
+        raise ValueError(msg) from None
 
 
 def _short(value: Any, limit: int = 60) -> str:

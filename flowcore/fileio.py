@@ -24,11 +24,14 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError) and exc.filename is None and exc.errno is not None:
+            # fsync/write name no file: name the one being written (ENOSPC on a full disk)
+            raise OSError(exc.errno, exc.strerror, str(path)) from exc
         raise
     return path
 
@@ -60,13 +63,16 @@ def ensure_writable_dir(path: str | Path) -> Path:
         if path.exists() and not path.is_dir():
             raise FlowvizError(f"{path}: exists and is not a folder")
         path.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=path, prefix=".flowviz-write-probe-")
-        os.close(fd)
-        os.unlink(probe)
     except OSError as exc:
         raise FlowvizError(
             f"{exc.filename or path}: cannot write here ({_os_reason(exc)})"
         ) from None
+    try:
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".flowviz-write-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:  # the folder, not the probe's random name
+        raise FlowvizError(f"{path}: cannot write here ({_os_reason(exc)})") from None
     return path
 
 

@@ -31,6 +31,7 @@ from relfixtures import (
 )
 
 from flowcore.cli import main
+from flowcore.errors import DataFormatError
 
 
 def message_of(err: str, command: str) -> str:
@@ -414,3 +415,231 @@ def test_unreadable_sequences_folder_is_refused_by_the_app_catalogue(tmp_path):
         (root / "sequences").chmod(0o755)
     assert proc.returncode == 2, proc.stderr
     assert "cannot be read (Permission denied)" in proc.stdout and "Traceback" not in proc.stderr
+
+
+# ------------------------------------------------------------------ unwritable or full output
+# (issue 18: gridmap, simulate and train wrote a traceback; extract already exited 2)
+
+
+def _under_a_file(tmp_path: Path) -> Path:
+    """A folder path that cannot be created whoever runs the tests (root included): its
+    parent is a regular file."""
+    (tmp_path / "plain_file").write_text("x")
+    return tmp_path / "plain_file" / "out"
+
+
+def _toy_config(tmp_path: Path) -> Path:
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(
+        "name: t\nmodel: {width_mult: 0.25, reduced_field: true}\n"
+        "grid: {extent_m: 19.2, cell_m: 0.15}\ndata: {twin_sequences: [], frames_per_sequence: 4}\n"
+        "schedule: {batch_size: 1, lr: 1.0e-4}\nrun: {checkpoint_every: 1, num_threads: 1}\n"
+    )
+    return cfg
+
+
+@pytest.fixture
+def toy_pairs(monkeypatch):
+    """`flowviz train` on an in-memory toy sequence (no twin to build)."""
+    sys.path.insert(0, str(REPO / "tests" / "train"))
+    from toy_sequence import ToySequence
+
+    from flowcore.train import loop
+    from flowcore.train.data import PairSource
+
+    def source(data, grid, augment=None, proxy=None):
+        return PairSource(data, grid, augment=augment, proxy=proxy, sequences=[ToySequence(4)])
+
+    monkeypatch.setattr(loop, "PairSource", source)
+
+
+def test_output_under_a_regular_file_exits_2(tmp_path, capsys, toy_pairs):
+    out = _under_a_file(tmp_path)
+    scan = _scan(tmp_path, np.zeros((5, 4), np.float32).tobytes())
+    for argv in (
+        ["gridmap", str(scan), "--out", str(out / "g.npz")],
+        ["gridmap", str(scan), "--out", str(tmp_path / "g.npz"), "--png", str(out)],
+        ["simulate", "--seq", "09", "--frames", "2", "--out", str(out)],
+        ["train", "--config", str(_toy_config(tmp_path)), "--out", str(out), "--no-progress"],
+    ):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert "Traceback" not in err
+        line = message_of(err, argv[0])
+        assert re.fullmatch(
+            rf"flowviz {argv[0]}: {re.escape(str(tmp_path))}/plain_file(/out)?: cannot write "
+            r"here \((Not a directory|File exists)\)",
+            line,
+        ), line
+
+
+def _can_deny_writes(tmp_path: Path) -> tuple[str, ...] | None:
+    """The prefix under which a mode-555 folder refuses writes ((): none needed), or None."""
+    probe = tmp_path / "ro_probe"
+    probe.mkdir()
+    probe.chmod(0o555)
+    try:
+        if os.geteuid() != 0:
+            return ()
+        prefix = ("setpriv", "--bounding-set=-dac_override,-dac_read_search")
+        if shutil.which("setpriv") is None:
+            return None
+        rc = subprocess.run([*prefix, "touch", str(probe / "x")], capture_output=True).returncode
+        return prefix if rc != 0 else None
+    finally:
+        probe.chmod(0o755)
+
+
+def test_read_only_output_folder_exits_2_in_a_fresh_process(tmp_path):
+    prefix = _can_deny_writes(tmp_path)
+    if prefix is None:
+        pytest.skip("running as root and setpriv cannot drop CAP_DAC_OVERRIDE here")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    scan = _scan(tmp_path, np.zeros((5, 4), np.float32).tobytes())
+    ro.chmod(0o555)
+    try:
+        for args in (
+            ("gridmap", str(scan), "--out", str(ro / "g.npz")),
+            ("simulate", "--seq", "09", "--frames", "2", "--out", str(ro / "twin")),
+            ("train", "--config", str(_toy_config(tmp_path)), "--out", str(ro), "--no-progress"),
+        ):
+            rc, out, err = run_cli(*args, prefix=prefix)
+            assert rc == 2 and "Traceback" not in err, err
+            line = err.strip().splitlines()[-1]
+            assert re.fullmatch(
+                rf"flowviz {args[0]}: {re.escape(str(ro))}(/twin)?: cannot write here "
+                r"\(Permission denied\)",
+                line,
+            ), line
+    finally:
+        ro.chmod(0o755)
+    assert list(ro.iterdir()) == []
+
+
+def test_full_disk_gridmap_exits_2(tmp_path, capsys):
+    """A real ENOSPC: the output .npz is a link to /dev/full."""
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full")
+    out = tmp_path / "g.npz"
+    out.symlink_to("/dev/full")
+    scan = _scan(tmp_path, np.zeros((5, 4), np.float32).tobytes())
+    check_refused(
+        capsys,
+        ["gridmap", str(scan), "--out", str(out)],
+        out,
+        r"cannot write the outputs \(No space left on device\)$",
+    )
+
+
+def _enospc(*args, **kwargs):
+    raise OSError(28, "No space left on device")
+
+
+def test_full_disk_train_and_simulate_exit_2(tmp_path, capsys, monkeypatch, toy_pairs):
+    """ENOSPC simulated where the bytes reach the disk: the fsync of every atomic write
+    (train's config, logs and checkpoints; the twin writer's scans, calib and poses)."""
+    import flowcore.fileio
+
+    monkeypatch.setattr(flowcore.fileio.os, "fsync", _enospc)
+    out, twin = tmp_path / "run", tmp_path / "twin"
+    for argv, where in (
+        (
+            ["train", "--config", str(_toy_config(tmp_path)), "--out", str(out), "--no-progress"],
+            out,
+        ),
+        (["simulate", "--seq", "09", "--frames", "1", "--out", str(twin)], twin),
+    ):
+        assert main(argv) == 2
+        line = message_of(capsys.readouterr().err, argv[0])
+        assert re.fullmatch(
+            rf"flowviz {argv[0]}: {re.escape(str(where))}/\S+: cannot write the outputs "
+            r"\(No space left on device\)",
+            line,
+        ), line
+
+
+def test_unreadable_config_exits_2(tmp_path):
+    prefix = can_deny_reads(tmp_path)
+    if prefix is None:
+        pytest.skip("running as root and setpriv cannot drop CAP_DAC_OVERRIDE here")
+    cfg = _toy_config(tmp_path)
+    cfg.chmod(0)
+    try:
+        rc, _, err = run_cli(
+            "train", "--config", str(cfg), "--out", str(tmp_path / "r"), prefix=prefix
+        )
+    finally:
+        cfg.chmod(0o644)
+    assert rc == 2 and "Traceback" not in err, err
+    assert err.strip().splitlines()[-1] == (
+        f"flowviz train: {cfg}: cannot be read (Permission denied)"
+    )
+
+
+# ------------------------------------------------------------------ eval --json and huge poses
+
+
+def _strict_json(text: str):
+    """json.loads that refuses Infinity, -Infinity and NaN (not JSON, RFC 8259)."""
+
+    def refuse(name):
+        raise AssertionError(f"{name} in the JSON output")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_pose_translation_1e308_is_refused_at_read_time(tmp_path, capsys):
+    from flowcore.kitti.poses import read_poses
+
+    write_odometry(tmp_path)
+    poses = tmp_path / "poses" / "09.txt"
+    lines = poses.read_text().splitlines()
+    T = np.eye(4)
+    T[0, 3] = 1e308
+    lines[1] = pose_line(T)
+    poses.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataFormatError, match=r":2: translation \[1e\+308, 0.0, 0.0\] m is beyond"):
+        read_poses(poses)
+    check_refused(capsys, _eval(tmp_path, "09", "--json"), poses, r"^.*:2: translation .*1e\+07 m")
+    write_odometry(tmp_path / "b")
+    gt = tmp_path / "b" / "poses" / "09.txt"
+    argv = ["eval-odometry", "--gt", str(gt), "--est", str(poses), "--json"]
+    check_refused(capsys, argv, poses, "translation .* is beyond")
+
+
+def test_eval_json_never_holds_infinity_or_nan(tmp_path, capsys, monkeypatch):
+    """A metric that overflows (here patched in) is null in the JSON, named in notes."""
+    import flowcore.eval.runner as runner
+
+    real = runner.evaluate
+
+    def overflowing(*args, **kwargs):
+        out = real(*args, **kwargs)
+        model = next(r for r in out["rows"] if r["method"] == "model")
+        model.update(ate_pct=float("inf"), ate_m=float("inf"), rpe_m=float("nan"))
+        return out
+
+    monkeypatch.setattr(runner, "evaluate", overflowing)
+    write_odometry(tmp_path)
+    assert main(_eval(tmp_path, "09", "--json", "--frames", "0:2")) == 0
+    out = _strict_json(capsys.readouterr().out)
+    model = next(r for r in out["rows"] if r["method"] == "model")
+    assert model["ate_pct"] is None and model["ate_m"] is None and model["rpe_m"] is None
+    assert "rows[model].ate_m: inf is not a finite number; reported as null" in out["notes"]
+    assert "rows[model].rpe_m: nan is not a finite number; reported as null" in out["notes"]
+
+
+def test_finite_or_null_walks_nested_values():
+    from flowcore.jsonsafe import dumps_finite
+
+    text = dumps_finite({"a": [1.0, float("-inf")], "b": {"c": float("nan")}, "notes": ["x"]})
+    assert _strict_json(text) == {
+        "a": [1.0, None],
+        "b": {"c": None},
+        "notes": [
+            "x",
+            "a[1]: -inf is not a finite number; reported as null",
+            "b.c: nan is not a finite number; reported as null",
+        ],
+    }
