@@ -69,9 +69,9 @@ def run(args: argparse.Namespace) -> int:
     from flowcore.config_io import load_yaml
 
     camera = is_camera_config(load_yaml(cfg_path))
-    if camera:
-        from flowcore.camera.train_config import load_camera_train_config
+    from flowcore.camera.train_config import load_camera_train_config
 
+    if camera:
         if args.device != "cpu":
             raise FlowvizError("camera training runs on the CPU only (--device cpu)")
         config = load_camera_train_config(cfg_path)
@@ -96,13 +96,27 @@ def run(args: argparse.Namespace) -> int:
         )
     from flowcore.config_io import to_dict
     from flowcore.fileio import ensure_writable_dir, output_errors
-    from flowcore.train.resume import check_resume_config, record_resume, remove_stale_temp_files
+    from flowcore.train.resume import (
+        check_resume_config,
+        record_resume,
+        remove_stale_temp_files,
+        saved_config,
+    )
 
     main_rank = os.environ.get("RANK", "0") == "0"  # torchrun: every rank runs this
     if main_rank:
         ensure_writable_dir(args.out)
     resuming = args.resume and (args.out / "checkpoint.pt").is_file()
-    changes = check_resume_config(args.out, to_dict(config), force=args.force) if resuming else {}
+    changes = {}
+    if resuming:
+        load = load_camera_train_config if camera else load_train_config
+        changes = check_resume_config(args.out, to_dict(config), force=args.force, load=load)
+        old = saved_config(args.out, load)
+        init = (old or {}).get("run", {}).get("init_checkpoint")
+        if args.init is None and init != config.run.init_checkpoint:
+            # a resumed run ignores it: keep the saved one, so config.yaml still names it
+            run_cfg = dataclasses.replace(config.run, init_checkpoint=init)
+            config = dataclasses.replace(config, run=run_cfg)
     if main_rank:
         with output_errors(args.out):
             remove_stale_temp_files(args.out)

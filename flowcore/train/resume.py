@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -61,20 +62,41 @@ def config_changes(old: Any, new: Any, prefix: str = "") -> dict[str, list[Any]]
     return {} if old == new else {prefix: [old, new]}
 
 
-def check_resume_config(
-    out_dir: str | Path, new_config: dict[str, Any], *, force: bool
-) -> dict[str, list[Any]]:
-    """Compare ``new_config`` (a config as a dict) with ``RUN_DIR/config.yaml``.
+# Keys a resumed run does not use: the weights a run started from (run.init_checkpoint)
+# are in its checkpoint already.
+IGNORED_ON_RESUME = ("run.init_checkpoint",)
 
-    Returns the changes (empty when equal, or when the folder has no config.yaml).
-    Raises FlowvizError naming them unless ``force``.
-    """
-    from flowcore.config_io import load_yaml
+
+def saved_config(out_dir: str | Path, load: Callable[[Path], Any]) -> dict[str, Any] | None:
+    """``RUN_DIR/config.yaml`` as a full dict (``load`` fills in the defaults of keys an
+    older version did not write); the raw mapping if ``load`` refuses it; None if absent."""
+    from flowcore.config_io import load_yaml, to_dict
+    from flowcore.errors import DataFormatError
 
     saved = Path(out_dir) / "config.yaml"
     if not saved.exists():
+        return None
+    try:
+        return to_dict(load(saved))
+    except DataFormatError:
+        return load_yaml(saved)
+
+
+def check_resume_config(
+    out_dir: str | Path, new_config: dict[str, Any], *, force: bool, load: Callable[[Path], Any]
+) -> dict[str, list[Any]]:
+    """Compare ``new_config`` (a config as a dict) with ``RUN_DIR/config.yaml``.
+
+    Returns the changes (empty when equal, or when the folder has no config.yaml),
+    leaving out :data:`IGNORED_ON_RESUME`. Raises FlowvizError naming them unless ``force``.
+    """
+    saved = Path(out_dir) / "config.yaml"
+    old = saved_config(out_dir, load)
+    if old is None:
         return {}
-    changes = config_changes(load_yaml(saved), new_config)
+    changes = config_changes(old, new_config)
+    for key in IGNORED_ON_RESUME:
+        changes.pop(key, None)
     if changes and not force:
         shown = "; ".join(f"{k}: {a!r} -> {b!r}" for k, (a, b) in list(changes.items())[:6])
         more = f" and {len(changes) - 6} more" if len(changes) > 6 else ""

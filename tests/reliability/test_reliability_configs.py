@@ -415,3 +415,22 @@ def test_R4_stale_temp_files_are_removed_and_others_kept(tmp_path):
         "checkpoint.pt",
         "notes.tmp-x",
     ]
+
+
+def test_R5_resume_check_fills_in_defaults_and_ignores_init_checkpoint(tmp_path):
+    """A config.yaml written before a section existed (no ``distill:``) is the same
+    config; the weights a run started from do not matter once it has a checkpoint."""
+    from flowcore.config_io import to_dict
+    from flowcore.errors import FlowvizError
+    from flowcore.train.resume import check_resume_config
+
+    old = copy.deepcopy(BASE)
+    old["run"]["init_checkpoint"] = "/somewhere/start.pt"
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(old))
+    new = to_dict(load_train_config(_write(tmp_path, "n.yaml", yaml.safe_dump(BASE).encode())))
+    assert check_resume_config(tmp_path, new, force=False, load=load_train_config) == {}
+    new["schedule"]["batch_size"] = 2
+    with pytest.raises(FlowvizError, match=r"\(schedule.batch_size: 1 -> 2\); pass --force"):
+        check_resume_config(tmp_path, new, force=False, load=load_train_config)
+    changes = check_resume_config(tmp_path, new, force=True, load=load_train_config)
+    assert changes == {"schedule.batch_size": [1, 2]}
