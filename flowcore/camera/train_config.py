@@ -22,7 +22,14 @@ from flowcore.camera.backend import BackendConfig
 from flowcore.camera.frontend import CameraLossConfig
 from flowcore.config_io import check_int, check_number, dump_yaml, from_dict, load_yaml, to_dict
 from flowcore.model.config import ModelConfig
-from flowcore.train.config import LR_RANGE, MAX_BATCH, MAX_SEED, RunConfig, check_seq_ids
+from flowcore.train.config import (
+    LR_RANGE,
+    MAX_BATCH,
+    MAX_SEED,
+    RunConfig,
+    check_id_list,
+    check_seq_ids,
+)
 
 MODALITY = "camera"
 STAGES = ("proxy", "frontend", "backend", "joint")
@@ -49,7 +56,7 @@ class CameraDataConfig:
     crop_hw: tuple[int, int] = (128, 256)
 
     def __post_init__(self) -> None:
-        check_seq_ids("data.twin_sequences", self.twin_sequences, twin=True)
+        check_id_list("data.twin_sequences", self.twin_sequences)
         object.__setattr__(self, "twin_sequences", tuple(self.twin_sequences))
         if not self.twin_sequences:
             raise ValueError("data.twin_sequences must name at least one sequence")
@@ -165,6 +172,7 @@ def load_camera_train_config(path: str | Path) -> CameraTrainConfig:
     data = load_yaml(path)
     try:
         config = from_dict(CameraTrainConfig, data)
+        check_seq_ids("data.twin_sequences", config.data.twin_sequences, twin=True)
         cells = max(config.data.crop_hw)
         check_training_memory(config.model, batch=config.schedule.batch_size, cells=cells)
     except (TypeError, ValueError) as exc:

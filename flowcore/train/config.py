@@ -30,17 +30,26 @@ MAX_BLUR_SIGMA_CELLS = 64.0
 MAX_FRAMES_PER_SEQUENCE = 1_000_000
 
 
-def check_seq_ids(key: str, ids: tuple, *, twin: bool) -> None:
-    """Each of ``ids`` a well-formed sequence id (twin: 00-21; tracking: NNNN)."""
-    import re
-
-    from flowcore.sources import TWIN_IDS
-
+def check_id_list(key: str, ids: tuple) -> None:
+    """``ids`` a list of strings (``"09"``, a string, would read as the ids "0" and "9")."""
     if isinstance(ids, str) or not isinstance(ids, (list, tuple)):
         raise ValueError(
             f"{key}: must be a list of sequence ids, got {ids!r}"
             + (f" (write [{ids!r}] for one sequence)" if isinstance(ids, str) else "")
         )
+    for i, seq in enumerate(ids):
+        if not isinstance(seq, str):
+            raise ValueError(f"{key}[{i}]: a sequence id is a string like '09', got {seq!r}")
+
+
+def check_seq_ids(key: str, ids: tuple, *, twin: bool) -> None:
+    """Each of ``ids`` a well-formed sequence id (twin: 00-21; tracking: NNNN); run when a
+    config file is loaded (tests build configs around in-memory sequences of other names)."""
+    import re
+
+    from flowcore.sources import TWIN_IDS
+
+    check_id_list(key, ids)
     for i, seq in enumerate(ids):
         if twin and seq not in TWIN_IDS:
             raise ValueError(f"{key}[{i}]: no twin sequence {seq!r}; twin ids are '00' to '21'")
@@ -124,8 +133,8 @@ class DataConfig:
     crop_cells: int | None = None
 
     def __post_init__(self) -> None:
-        check_seq_ids("data.twin_sequences", self.twin_sequences, twin=True)
-        check_seq_ids("data.tracking_replay", self.tracking_replay, twin=False)
+        check_id_list("data.twin_sequences", self.twin_sequences)
+        check_id_list("data.tracking_replay", self.tracking_replay)
         object.__setattr__(self, "twin_sequences", tuple(self.twin_sequences))
         object.__setattr__(self, "tracking_replay", tuple(self.tracking_replay))
         # a pair needs two frames
@@ -333,6 +342,8 @@ def load_train_config(path: str | Path) -> TrainConfig:
     data = load_yaml(path)
     try:
         config = from_dict(TrainConfig, data)
+        check_seq_ids("data.twin_sequences", config.data.twin_sequences, twin=True)
+        check_seq_ids("data.tracking_replay", config.data.tracking_replay, twin=False)
         crop = config.data.crop_cells or config.grid.size
         check_training_memory(config.model, batch=config.schedule.batch_size, cells=crop)
     except (TypeError, ValueError) as exc:
