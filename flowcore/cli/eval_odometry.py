@@ -9,7 +9,6 @@ trajectories with no defined answer exit 2 with a one-line message (via the disp
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from flowcore.errors import DegenerateInputError
@@ -66,7 +65,9 @@ def run(args: argparse.Namespace) -> int:
     except DegenerateInputError as exc:
         raise DegenerateInputError(f"{args.gt} vs {args.est}: {exc}") from exc
     if args.json:
-        print(json.dumps(metrics, allow_nan=False))
+        from flowcore.jsonsafe import dumps_finite
+
+        print(dumps_finite(metrics))  # inf/NaN -> null, named in "notes"
     else:
         print(format_table(metrics))
     sys.stdout.flush()

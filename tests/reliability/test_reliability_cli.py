@@ -643,3 +643,22 @@ def test_finite_or_null_walks_nested_values():
             "b.c: nan is not a finite number; reported as null",
         ],
     }
+
+
+def test_eval_odometry_json_never_holds_infinity(tmp_path, capsys, monkeypatch):
+    """eval-odometry wrote with allow_nan=False: an overflowing metric was a ValueError
+    traceback; now it is null, named in notes."""
+    import flowcore.cli.eval_odometry as om
+
+    real = om.compute_odometry_metrics
+
+    def overflowing(*args, **kwargs):
+        return {**real(*args, **kwargs), "ate_m": float("inf")}
+
+    monkeypatch.setattr(om, "compute_odometry_metrics", overflowing)
+    write_odometry(tmp_path, n=3)
+    gt = tmp_path / "poses" / "09.txt"
+    assert main(["eval-odometry", "--gt", str(gt), "--est", str(gt), "--json"]) == 0
+    out = _strict_json(capsys.readouterr().out)
+    assert out["ate_m"] is None
+    assert out["notes"] == ["ate_m: inf is not a finite number; reported as null"]
