@@ -22,7 +22,12 @@ from flowcore.pipeline import PairResult
 
 
 def result_out(
-    seq: str, result: PairResult, *, model_version: int, reference_T: np.ndarray | None
+    seq: str,
+    result: PairResult,
+    *,
+    model_version: int,
+    reference_T: np.ndarray | None,
+    reference_note: str | None = None,
 ) -> ResultOut:
     T = result.T_2_from_1
     return ResultOut(
@@ -35,6 +40,7 @@ def result_out(
             translation_m=[finite(v) for v in T[:3, 3]],
         ),
         reference_T_2_from_1=None if reference_T is None else matrix(reference_T),
+        reference_note=reference_note,
         losses=finite_dict(result.losses),
         metrics=finite_dict(result.metrics),
         timings_ms=finite_dict(result.timings_ms),

@@ -126,6 +126,9 @@ class ResultOut(BaseModel):
     pair: tuple[int, int]
     transform: TransformOut
     reference_T_2_from_1: list[list[float | None]] | None
+    reference_note: str | None = Field(
+        default=None, description="why reference_T_2_from_1 is null (no poses), else null"
+    )
     losses: dict[str, float | None]
     metrics: dict[str, float | None]
     timings_ms: dict[str, float | None]

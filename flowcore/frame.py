@@ -122,7 +122,10 @@ class Frame:
     Attributes:
         index: frame number within the sequence.
         points_lidar: (N, 4) float32 x, y, z, intensity (0..1) in the lidar frame.
-        T_world_from_lidar: (4, 4) float64 pose.
+        T_world_from_lidar: (4, 4) float64 pose, or None where the source has no poses
+            (KITTI odometry 11-21 or a user's own drive: see :attr:`Sequence.has_poses`).
+            Only ground truth and metrics need it; the grid, the network and the app's
+            views do not.
         boxes: labelled boxes in the lidar frame (may be empty).
         timestamp_s: seconds since the sequence start.
         image: (H, W, 3) uint8 RGB left colour camera image, if a reader loaded one (the
@@ -140,7 +143,7 @@ class Frame:
 
     index: int
     points_lidar: np.ndarray
-    T_world_from_lidar: np.ndarray
+    T_world_from_lidar: np.ndarray | None
     boxes: Boxes = field(default_factory=Boxes.empty)
     timestamp_s: float = 0.0
     image: np.ndarray | None = None
@@ -173,6 +176,12 @@ class Sequence(ABC):
     @abstractmethod
     def frame(self, index: int) -> Frame:
         """Frame ``index`` (0-based); raises IndexError outside [0, len)."""
+
+    @property
+    def has_poses(self) -> bool:
+        """False where the source has no poses: :meth:`poses` then raises a FlowvizError
+        saying why, and every frame's ``T_world_from_lidar`` is None."""
+        return True
 
     def poses(self) -> np.ndarray:
         """(T, 4, 4) T_world_from_lidar of every frame (override when cheaper than loading scans)."""

@@ -32,10 +32,14 @@ def view_png(frame: FrameDep, view: ViewDep, state: StateDep, request: Request) 
 @router.get("/api/sequences/{seq}/frames/{i}/result", response_model=ResultOut, responses=ERRORS)
 def frame_result(frame: FrameDep, state: StateDep) -> ResultOut:
     entry = state.pair(frame.seq, frame.index)
-    poses, _ = state.reference_poses(frame.seq)
+    poses, note = state.reference_poses(frame.seq)
     ref = None if poses is None else invert_se3(poses[frame.index]) @ poses[frame.index - 1]
     return result_out(
-        frame.seq, entry.result, model_version=entry.key.model_version, reference_T=ref
+        frame.seq,
+        entry.result,
+        model_version=entry.key.model_version,
+        reference_T=ref,
+        reference_note=note,
     )
 
 

@@ -16,11 +16,22 @@ import numpy as np
 
 from flowcore.camera.odometry import camera_motion_from_lidar
 from flowcore.conventions import invert_se3
+from flowcore.errors import FlowvizError
 from flowcore.frame import Boxes, Frame
 
 
 def ego_lidar_motion(frame_1: Frame, frame_2: Frame) -> np.ndarray:
-    """(4, 4) T_lidar_2_from_1 = inv(T_world_from_lidar_2) T_world_from_lidar_1."""
+    """(4, 4) T_lidar_2_from_1 = inv(T_world_from_lidar_2) T_world_from_lidar_1.
+
+    Raises:
+        FlowvizError: a frame without a pose (a KITTI sequence without poses).
+    """
+    for f in (frame_1, frame_2):
+        if f.T_world_from_lidar is None:
+            raise FlowvizError(
+                f"frame {f.index} has no pose: the camera odometry takes its scale (|t| of "
+                "each pair) from the sequence's poses, which this sequence lacks"
+            )
     return invert_se3(frame_2.T_world_from_lidar) @ frame_1.T_world_from_lidar
 
 

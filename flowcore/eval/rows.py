@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from flowcore.errors import FlowvizError
 from flowcore.eval.odometry_metrics import compute_odometry_metrics
 from flowcore.eval.propagation import tracking_iou
 from flowcore.eval.trajectory import chain_poses, lidar_to_cam0_poses
@@ -113,9 +114,26 @@ def method_row(
     }
 
 
+def no_poses_note(seq: Sequence) -> str:
+    """Why a sequence without poses has no ground-truth trajectory metrics."""
+    try:
+        seq.poses()
+    except FlowvizError as exc:
+        reason = str(exc)
+    else:  # pragma: no cover - a sequence that says it has none but gives them
+        reason = "the sequence has no poses"
+    return (
+        "are_1e3_deg_per_m, ate_pct, ate_m, rpe_m, rpe_deg and n_segments are null: no "
+        f"ground-truth poses ({reason}); vs_kiss_icp compares each trajectory with KISS-ICP's"
+    )
+
+
 def trajectory_metrics(seq: Sequence, frames: range, motions: list[np.ndarray]) -> dict:
     """KITTI metrics of the trajectory chained from ``motions`` (one (4, 4) lidar
-    ``T_{i+1}_from_i`` per consecutive pair of ``frames``) against ``seq.poses()``."""
+    ``T_{i+1}_from_i`` per consecutive pair of ``frames``) against ``seq.poses()``;
+    empty (every metric null) for a sequence without poses (:func:`no_poses_note`)."""
+    if not seq.has_poses:
+        return {}
     gt = seq.poses()[frames.start : frames.stop]
     est = chain_poses(np.stack(motions), gt[0])
     calib = getattr(seq, "calib", None)
@@ -127,6 +145,21 @@ def trajectory_metrics(seq: Sequence, frames: range, motions: list[np.ndarray]) 
         )
     idx = np.arange(frames.start, frames.stop)
     return compute_odometry_metrics(idx, gt, idx, est)
+
+
+def agreement_metrics(
+    frames: range, motions: list[np.ndarray], reference_motions: list[np.ndarray]
+) -> dict:
+    """The trajectory of ``motions`` against that of ``reference_motions`` (KISS-ICP's on a
+    sequence without poses), both chained from the identity in the lidar frame of
+    ``frames.start``: ``ate_m``, ``rpe_m``, ``rpe_deg``, ``t_err_pct``,
+    ``r_err_deg_per_m`` and ``n_segments`` (drift needs 100 m of reference path)."""
+    idx = np.arange(frames.start, frames.stop)
+    ref = chain_poses(np.stack(reference_motions), np.eye(4))
+    est = chain_poses(np.stack(motions), np.eye(4))
+    m = compute_odometry_metrics(idx, ref, idx, est)
+    keys = ("ate_m", "rpe_m", "rpe_deg", "t_err_pct", "r_err_deg_per_m", "n_segments")
+    return {k: m.get(k) for k in keys}
 
 
 def progress_bar(progress: bool, total: int, desc: str):

@@ -12,6 +12,12 @@ camera-0 frame when the sequence has a calibration, as the devkit does). Columns
 - ``ms_per_pair``: median time of the method's flow estimate for one pair (both directions)
 - ``epe_static`` / ``epe_moving`` (m), ``moving_iou_pct``: where ground truth exists
 
+Without ground truth the metrics that need it are null and ``notes`` says why: a KITTI
+sequence without poses (odometry 11-21, a user's drive) has no ARE / ATE / RPE; KISS-ICP is
+then run even without ``--baselines`` and every flow row gets ``vs_kiss_icp``, its
+trajectory against KISS-ICP's (:func:`flowcore.eval.rows.agreement_metrics`). Only the twin
+has flow ground truth (EPE, moving IoU, the ``gt_flow`` row); IoU needs labelled boxes.
+
 The rows, their scoring and the table are :mod:`flowcore.eval.rows`, shared with the
 camera rows (:mod:`flowcore.eval.camera_runner`).
 """
@@ -26,7 +32,14 @@ import time
 import numpy as np
 
 from flowcore.eval.baselines import FLOW_BASELINES
-from flowcore.eval.rows import MethodAccumulator, method_row, progress_bar, trajectory_metrics
+from flowcore.eval.rows import (
+    MethodAccumulator,
+    agreement_metrics,
+    method_row,
+    no_poses_note,
+    progress_bar,
+    trajectory_metrics,
+)
 from flowcore.frame import Sequence
 from flowcore.pipeline import FlowFn, FlowPipeline
 
@@ -71,13 +84,43 @@ def evaluate(
         method_row(acc, trajectory_metrics(seq, frames, acc.motions), with_flow=True)
         for acc in accs.values()
     ]
-    if baselines and kiss_icp:
-        rows.append(_kiss_icp_row(seq, frames, progress=progress))
-    return {"rows": rows, "n_pairs": len(frames) - 1}
+    notes = _ground_truth_notes(seq, frames, rows)
+    # without poses, KISS-ICP's trajectory is what the others are set beside
+    if kiss_icp and (baselines or not seq.has_poses):
+        row, kiss_motions = _kiss_icp_row(seq, frames, progress=progress)
+        rows.append(row)
+        if not seq.has_poses:
+            for r, acc in zip(rows, accs.values(), strict=False):
+                r["vs_kiss_icp"] = (
+                    None
+                    if kiss_motions is None
+                    else agreement_metrics(frames, acc.motions, kiss_motions)
+                )
+            if kiss_motions is None:
+                notes.append(f"vs_kiss_icp is null: {row.get('note')}")
+    return {"rows": rows, "n_pairs": len(frames) - 1, "notes": notes}
 
 
-def _kiss_icp_row(seq: Sequence, frames: range, *, progress: bool) -> dict:
-    """KISS-ICP (its default config) on the same scans: odometry only."""
+def _ground_truth_notes(seq: Sequence, frames: range, rows: list[dict]) -> list[str]:
+    """Why the metrics that need ground truth are null (DESIGN.md: a ``notes`` reason)."""
+    notes = []
+    if not seq.has_poses:
+        notes.append(no_poses_note(seq))
+    if seq.frame(frames.start).gt is None:
+        notes.append(
+            "epe_static, epe_moving and moving_iou_pct are null and there is no gt_flow row: "
+            "no per-point flow ground truth (only the synthetic twin has it)"
+        )
+    if all(r["n_boxes"] in (0, None) for r in rows):
+        notes.append("iou_pct is null: no labelled boxes in these frames to propagate")
+    return notes
+
+
+def _kiss_icp_row(
+    seq: Sequence, frames: range, *, progress: bool
+) -> tuple[dict, list[np.ndarray] | None]:
+    """KISS-ICP (its default config) on the same scans: odometry only. Returns its row and
+    its per-pair motions (None when it could not run)."""
     acc = MethodAccumulator("kiss_icp")
     try:
         from kiss_icp.config import load_config
@@ -85,7 +128,7 @@ def _kiss_icp_row(seq: Sequence, frames: range, *, progress: bool) -> dict:
     except ImportError:
         row = method_row(acc, {}, with_flow=False)
         row["note"] = "kiss-icp not installed (pip install kiss-icp)"
-        return row
+        return row, None
     odom = KissICP(load_config(None))
     poses = []
     no_timestamps = np.zeros(0)  # per-point times of zeros would make its deskewing divide by 0
@@ -101,9 +144,10 @@ def _kiss_icp_row(seq: Sequence, frames: range, *, progress: bool) -> dict:
     if not np.isfinite(np.stack(poses)).all():
         row = method_row(acc, {}, with_flow=False)
         row["note"] = "kiss-icp produced non-finite poses"
-        return row
+        return row, None
     acc.motions = [np.linalg.inv(poses[k + 1]) @ poses[k] for k in range(len(poses) - 1)]
-    return method_row(acc, trajectory_metrics(seq, frames, acc.motions), with_flow=False)
+    row = method_row(acc, trajectory_metrics(seq, frames, acc.motions), with_flow=False)
+    return row, acc.motions
 
 
 @contextlib.contextmanager

@@ -122,7 +122,11 @@ def rasterise_gt(
     valid = count > 0
 
     T_2_from_1 = ego = None
-    if frame_2 is not None:
+    if (
+        frame_2 is not None
+        and frame_1.T_world_from_lidar is not None
+        and frame_2.T_world_from_lidar is not None
+    ):
         T_2_from_1 = invert_se3(frame_2.T_world_from_lidar) @ np.asarray(
             frame_1.T_world_from_lidar, np.float64
         )

@@ -35,8 +35,9 @@ class KittiOdometrySequence(Sequence):
     Scans and calib.txt are required; times.txt is optional (frames are then 0.1 s apart),
     and so are images (a frame without ``image_2/NNNNNN.png`` has no image, P2 or
     T_cam2_from_lidar). poses/NN.txt is optional because KITTI ships ground truth only for
-    sequences 00-10: without it, :meth:`poses` and :meth:`frame` raise DataFormatError
-    naming the missing file, and :attr:`has_poses` is False.
+    sequences 00-10: without it, :meth:`poses` raises DataFormatError naming the missing
+    file, :attr:`has_poses` is False and frames have ``T_world_from_lidar`` None (scans,
+    images and calibration are read as usual: only metrics and ground truth need poses).
 
     Raises:
         SequenceNotFoundError: ``root`` is missing or a file, or the sequence does not exist
@@ -101,7 +102,7 @@ class KittiOdometrySequence(Sequence):
 
     def frame(self, index: int) -> Frame:
         i = self._check_index(index)
-        T_world_from_lidar = self._poses()[i].copy()
+        T_world_from_lidar = None if not self.has_poses else self._poses()[i].copy()
         image_path = self.image_dir / f"{i:06d}.png"
         with os_errors_as_data_errors(image_path):
             has_image = image_path.is_file()

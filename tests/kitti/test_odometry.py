@@ -96,14 +96,19 @@ def test_frame_without_image(tmp_path):
 
 
 def test_missing_poses_raise_only_when_asked(tmp_path):
-    _write_sequence(tmp_path, "11", poses=False)
+    scans, _ = _write_sequence(tmp_path, "11", poses=False, image=True)
     seq = KittiOdometrySequence(tmp_path, "11")
     assert len(seq) == 3 and not seq.has_poses
     where = re.escape(str(tmp_path / "poses" / "11.txt"))
     with pytest.raises(DataFormatError, match=f"{where}: does not exist"):
         seq.poses()
-    with pytest.raises(DataFormatError, match=where):
-        seq.frame(0)
+    # frames need no pose: scans, times, images and calibration are read as usual
+    for i in range(3):
+        f = seq.frame(i)
+        assert f.T_world_from_lidar is None
+        np.testing.assert_array_equal(f.points_lidar, scans[i])
+        assert f.timestamp_s == pytest.approx(i * 0.1037) and f.image.shape == (6, 8, 3)
+        np.testing.assert_array_equal(f.P2, CALIB.P2)
 
 
 def test_missing_sequence_lists_the_available_ones(tmp_path):
