@@ -1,7 +1,8 @@
 """Open a sequence by id: the synthetic twin when no KITTI root is given, else KITTI.
 
 ``--seq 09`` with no ``--data`` anywhere in the CLI means twin 09 (DESIGN.md); with a root,
-the layout (odometry ``sequences/`` or tracking ``training/``) decides the reader.
+the layout (odometry ``sequences/``, tracking ``training/``, or a raw drive
+``DATE/DATE_drive_NNNN_sync/`` named by ``--seq DATE_drive_NNNN_sync``) decides the reader.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from flowcore.errors import SequenceNotFoundError
 from flowcore.frame import Sequence
 
 _TWIN_ID = re.compile(r"^\d{2}$")
-_KITTI_ID = re.compile(r"^\d{2}$|^\d{4}$")
+_KITTI_ID = re.compile(r"^\d{2}$|^\d{4}$|^\d{4}_\d{2}_\d{2}_drive_\d{4}_sync$")
 TWIN_IDS = tuple(f"{i:02d}" for i in range(22))
 
 
@@ -21,16 +22,17 @@ def validate_seq_id(seq: str, *, twin: bool) -> str:
     """Return ``seq`` if it is a well-formed id, else raise SequenceNotFoundError.
 
     Ids never reach the file system unchecked: two digits for the twin (00-21) and KITTI
-    odometry, four for KITTI tracking.
+    odometry, four for KITTI tracking, ``DATE_drive_NNNN_sync`` for a KITTI raw drive.
     """
-    if not isinstance(seq, str) or len(seq) > 8:
+    if not isinstance(seq, str) or len(seq) > 32:
         raise SequenceNotFoundError(f"invalid sequence id {str(seq)[:16]!r}")
     if twin:
         if not _TWIN_ID.match(seq) or seq not in TWIN_IDS:
             raise SequenceNotFoundError(f"no twin sequence {seq!r}; twin ids are 00-21")
     elif not _KITTI_ID.match(seq):
         raise SequenceNotFoundError(
-            f"invalid KITTI sequence id {seq!r}: expected NN (odometry) or NNNN (tracking)"
+            f"invalid KITTI sequence id {seq!r}: expected NN (odometry), NNNN (tracking) or "
+            "DATE_drive_NNNN_sync (raw)"
         )
     return seq
 

@@ -1,4 +1,6 @@
-"""Calibration files of KITTI odometry (``calib.txt``) and tracking (``calib/NNNN.txt``).
+"""Calibration files of KITTI odometry (``calib.txt``) and tracking (``calib/NNNN.txt``);
+the raw benchmark's three files are read into a :class:`TrackingCalib` by
+:mod:`flowcore.kitti.raw`.
 
 Odometry: ``P0:`` .. ``P3:`` (rectified projections, 3x4) and ``Tr:`` = T_cam0_from_lidar,
 camera 0 being rectified already. Tracking: the same P's, ``R_rect`` (3x3 rectifying
@@ -25,8 +27,11 @@ _ALIASES = {
 }
 
 
-def read_calib(path: str | Path) -> dict[str, np.ndarray]:
+def read_calib(path: str | Path, *, text_keys: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
     """Read ``KEY: v v ...`` or ``KEY v v ...`` lines into flat float64 arrays by key.
+
+    Lines whose key is in ``text_keys`` (the raw benchmark's ``calib_time: 09-Jan-2012
+    13:57:47``) are skipped unread.
 
     Raises:
         DataFormatError: naming the line, for a non-number, a line without values, or a
@@ -44,6 +49,8 @@ def read_calib(path: str | Path) -> dict[str, np.ndarray]:
             key, values = head, tokens[1:]
         if not key:
             raise DataFormatError(p, f"line starts without a key: {tokens[0]!r}", line=line)
+        if key in text_keys:
+            continue
         if not values:
             raise DataFormatError(p, f"key {key!r} has no values", line=line)
         if key in out:
@@ -67,6 +74,17 @@ def _rigid(calib: dict[str, np.ndarray], key: str, path: Path) -> np.ndarray:
     problem = rigidity_problem(T[:3, :3])
     if problem:
         raise DataFormatError(path, f"key {key!r}: {problem}")
+    return T
+
+
+def _rigid_from_r_t(calib: dict[str, np.ndarray], path: Path) -> np.ndarray:
+    """(4, 4) from the raw benchmark's ``R`` (9, row-major) and ``T`` (3) keys."""
+    T = np.eye(4)
+    T[:3, :3] = _get(calib, "R", 9, path).reshape(3, 3)
+    T[:3, 3] = _get(calib, "T", 3, path)
+    problem = rigidity_problem(T[:3, :3])
+    if problem:
+        raise DataFormatError(path, f"key 'R': {problem}")
     return T
 
 

@@ -31,7 +31,7 @@ TRACKING_FRAMES = [154, 447, 233, 144, 314, 297, 270, 800, 390, 803, 294,
 def test_real_sequences_open_label_and_pose_only(shared_kitti):
     root = shared_kitti / "tracking"
     for seq_id, n in zip(("0000", "0012", "0014"), (154, 78, 106), strict=True):
-        seq = open_kitti(root, seq_id)
+        seq = open_kitti(root, seq_id, require_scans=False)
         assert isinstance(seq, KittiTrackingSequence) and len(seq) == n and not seq.has_scans
         poses = seq.poses()
         assert poses.shape == (n, 4, 4)
@@ -39,6 +39,14 @@ def test_real_sequences_open_label_and_pose_only(shared_kitti):
     missing = re.escape(str(root / "training/velodyne/0014/000003.bin"))
     with pytest.raises(DataFormatError, match=f"{missing}: does not exist"):
         seq.frame(3)
+
+
+def test_a_sequence_without_scans_is_refused_when_opened(shared_kitti):
+    """flowviz serve / eval / extract open through open_kitti: no scans, one clear line."""
+    root = shared_kitti / "tracking"
+    where = re.escape(str(root / "training/velodyne/0000"))
+    with pytest.raises(DataFormatError, match=f"^{where}: does not exist: .*no Velodyne scans"):
+        open_kitti(root, "0000")
 
 
 def test_all_real_sequence_lengths(shared_kitti):
