@@ -1,9 +1,13 @@
 """The sequences this server may serve, by id, and their (lazily opened) Sequence objects.
 
 Every sequence id a request names is looked up here before anything else happens, so no
-id reaches the file system unchecked: the ids are the served ``--seq`` plus, with a KITTI
-root, the sequence folders found there at start-up (names only; a folder is opened when a
-client first asks for it).
+id reaches the file system unchecked. The ids are every sequence the server can open:
+
+- without a KITTI root, the twins ``00`` .. ``21``;
+- with one, the sequences found there at start-up (odometry ``sequences/NN``, tracking
+  ``training/velodyne/NNNN``, raw ``DATE/DATE_drive_NNNN_sync``; names only, a folder is
+  opened when a client first asks for it) and the twins as ``twin-NN``;
+- and always the served ``--seq`` (opening it reports what is wrong with it).
 """
 
 from __future__ import annotations
@@ -27,10 +31,16 @@ class UnknownSequence(LookupError):
     pass
 
 
+TWIN_PREFIX = "twin-"  # the twins' ids beside a KITTI root's
+
+
 @dataclass(frozen=True)
 class CatalogueEntry:
+    """``seq`` as requests name it; ``open_id`` as the opener gets it (default ``seq``)."""
+
     seq: str
     source: str  # "twin" | "kitti"
+    open_id: str | None = None
 
 
 def default_opener(seq: str, data_root: Path | None) -> Sequence:
@@ -40,7 +50,10 @@ def default_opener(seq: str, data_root: Path | None) -> Sequence:
 
 
 def discover_kitti_ids(root: Path) -> list[str]:
-    """Sequence ids of a KITTI odometry (``sequences/NN``) or tracking (``training/velodyne/NNNN``) root."""
+    """Sequence ids of a KITTI odometry (``sequences/NN``), tracking
+    (``training/velodyne/NNNN``) or raw (``DATE/DATE_drive_NNNN_sync``) root."""
+    from flowcore.kitti.raw import discover_raw_drives
+
     ids: list[str] = []
     for folder, width in ((root / "sequences", 2), (root / "training" / "velodyne", 4)):
         if folder.is_dir():
@@ -52,6 +65,11 @@ def discover_kitti_ids(root: Path) -> list[str]:
                 ]
             except OSError as exc:
                 raise UnreadableFileError(folder, exc.strerror or type(exc).__name__) from None
+    if root.is_dir():
+        try:
+            ids += discover_raw_drives(root)
+        except OSError as exc:
+            raise UnreadableFileError(root, exc.strerror or type(exc).__name__) from None
     return sorted(set(ids))
 
 
@@ -78,17 +96,18 @@ class Catalogue:
     def for_serve(
         cls, seq: str, data_root: Path | None, *, opener: Opener = default_opener
     ) -> Catalogue:
+        from flowcore.sources import TWIN_IDS
+
         seq = normalise_seq_id(seq)
         if data_root is None:
-            return cls([CatalogueEntry(seq, "twin")], data_root=None, opener=opener)
+            twins = sorted({*TWIN_IDS, seq})  # an id outside 00-21 fails when opened
+            return cls([CatalogueEntry(s, "twin") for s in twins], data_root=None, opener=opener)
         ids = discover_kitti_ids(Path(data_root))
         if seq not in ids:
             ids.append(seq)  # opening it reports what is wrong with the root or the id
-        return cls(
-            [CatalogueEntry(s, "kitti") for s in sorted(ids)],
-            data_root=Path(data_root),
-            opener=opener,
-        )
+        kitti = [CatalogueEntry(s, "kitti") for s in sorted(ids)]
+        twins = [CatalogueEntry(f"{TWIN_PREFIX}{t}", "twin", open_id=t) for t in TWIN_IDS]
+        return cls(kitti + twins, data_root=Path(data_root), opener=opener)
 
     def ids(self) -> list[str]:
         return list(self._entries)
@@ -108,14 +127,15 @@ class Catalogue:
         return seq in self._open
 
     def open(self, seq: str) -> Sequence:
-        self.entry(seq)
+        e = self.entry(seq)
         s = self._open.get(seq)
         if s is not None:
             return s
         with self._open_lock:
             s = self._open.get(seq)
             if s is None:
-                s = self._opener(seq, self.data_root)
+                root = self.data_root if e.source == "kitti" else None
+                s = self._opener(e.open_id or e.seq, root)
                 self._open[seq] = s
         return s
 

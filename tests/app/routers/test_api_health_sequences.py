@@ -14,10 +14,12 @@ def test_health_reports_model_and_cache(client):
     assert body["cache"]["max_entries"] == 16 and body["cache"]["entries"] == 0
 
 
-def test_sequences_list_only_the_catalogue(client):
-    assert client.get("/api/sequences").json() == [
-        {"seq": "09", "source": "twin", "frames": N_FRAMES, "current": True}
-    ]
+def test_sequences_list_every_twin_the_server_can_open(client):
+    listed = client.get("/api/sequences").json()
+    assert [s["seq"] for s in listed] == [f"{i:02d}" for i in range(22)]
+    assert {"seq": "09", "source": "twin", "frames": N_FRAMES, "current": True} in listed
+    others = [s for s in listed if s["seq"] != "09"]
+    assert all(s["frames"] is None and not s["current"] and s["source"] == "twin" for s in others)
     d = client.get("/api/sequences/09").json()
     assert d["frames"] == N_FRAMES and d["first_pair_frame"] == 1
     assert {
@@ -31,7 +33,7 @@ def test_sequences_list_only_the_catalogue(client):
     assert {"count", "min_height", "max_height", "mean_intensity", "shadow_height"} <= set(
         d["views"]
     )
-    assert client.get("/api/sequences/10").status_code == 404
+    assert client.get("/api/sequences/22").status_code == 404
 
 
 def test_page_and_static_files_and_openapi(client):
