@@ -54,3 +54,35 @@ def oxts_to_poses(oxts: np.ndarray) -> np.ndarray:
         ]
     )
     return invert_se3(poses[0]) @ poses
+
+
+def poses_to_oxts(
+    T_world_from_imu: np.ndarray,
+    *,
+    lat0_deg: float = 49.011,
+    lon0_deg: float = 8.423,
+    alt0_m: float = 112.0,
+) -> np.ndarray:
+    """(T, 30) oxts rows whose :func:`oxts_to_poses` are ``inv(P[0]) @ P`` (the inverse of
+    the devkit's projection), frame 0 at ``lat0_deg``, ``lon0_deg``, ``alt0_m`` and level;
+    the columns after yaw are zero. For writing test drives from known poses.
+    """
+    P = np.asarray(T_world_from_imu, dtype=np.float64)
+    if P.ndim != 3 or P.shape[1:] != (4, 4) or len(P) == 0:
+        raise ValueError(f"T_world_from_imu must be (T>=1, 4, 4), got {P.shape}")
+    scale = np.cos(lat0_deg * np.pi / 180.0)
+    x0 = scale * EARTH_RADIUS_M * lon0_deg * np.pi / 180.0
+    y0 = scale * EARTH_RADIUS_M * np.log(np.tan((90.0 + lat0_deg) * np.pi / 360.0))
+    A = np.eye(4)
+    A[:3, 3] = (x0, y0, alt0_m)
+    absolute = A @ invert_se3(P[0]) @ P
+    x, y, z = absolute[:, 0, 3], absolute[:, 1, 3], absolute[:, 2, 3]
+    R = absolute[:, :3, :3]
+    out = np.zeros((len(P), OXTS_FIELDS))
+    out[:, 0] = 360.0 / np.pi * np.arctan(np.exp(y / (scale * EARTH_RADIUS_M))) - 90.0
+    out[:, 1] = x / (scale * EARTH_RADIUS_M) * 180.0 / np.pi
+    out[:, 2] = z
+    out[:, 3] = np.arctan2(R[:, 2, 1], R[:, 2, 2])  # roll
+    out[:, 4] = -np.arcsin(np.clip(R[:, 2, 0], -1.0, 1.0))  # pitch
+    out[:, 5] = np.arctan2(R[:, 1, 0], R[:, 0, 0])  # yaw
+    return out

@@ -40,7 +40,7 @@ from flowcore.kitti.calib import (
     nearest_rigid,
     read_calib,
 )
-from flowcore.kitti.oxts import OXTS_FIELDS, oxts_to_poses, read_oxts
+from flowcore.kitti.oxts import OXTS_FIELDS, oxts_to_poses, poses_to_oxts, read_oxts
 from flowcore.kitti.poses import rigidity_problem
 from flowcore.kitti.velodyne import read_velodyne_bin, write_velodyne_bin
 
@@ -119,8 +119,10 @@ def write_raw_calib(date_dir: str | Path, calib: TrackingCalib) -> Path:
 
     atomic_write_lines(d / CALIB_FILES[0], r_t(calib.T_cam_from_velo))
     atomic_write_lines(d / CALIB_FILES[1], r_t(calib.T_velo_from_imu))
-    cam = [stamp, "corner_dist: 9.950000e-02", f"R_rect_00: {fmt_row(calib.R_rect)}"]
-    cam += [f"P_rect_0{i}: {fmt_row(getattr(calib, f'P{i}'))}" for i in range(4)]
+    cam = [stamp, "corner_dist: 9.950000e-02"]
+    for i in range(4):  # one rectifying rotation for all four cameras (ours reads camera 0's)
+        cam += [f"R_rect_0{i}: {fmt_row(calib.R_rect)}"]
+        cam += [f"P_rect_0{i}: {fmt_row(getattr(calib, f'P{i}'))}"]
     atomic_write_lines(d / CALIB_FILES[2], cam)
     return d
 
@@ -169,7 +171,8 @@ def write_raw_drive(
     times_s: np.ndarray | None = None,
 ) -> Path:
     """Write a raw drive ``root/DATE/drive``: scans, one oxts file a frame, the DATE's
-    calibration (:func:`write_raw_calib`) and, with ``times_s``, the scans' timestamps.
+    calibration (:func:`write_raw_calib`) and the scans' and oxts' timestamps (``times_s``
+    seconds from the first frame, default 0.1 s apart), as pykitti's raw loader reads them.
 
     Returns:
         The drive folder.
@@ -188,11 +191,65 @@ def write_raw_drive(
     for i, pts in enumerate(scans):
         write_velodyne_bin(d / "velodyne_points" / "data" / f"{i:0{RAW_WIDTH}d}.bin", pts)
         atomic_write_lines(d / "oxts" / "data" / f"{i:0{RAW_WIDTH}d}.txt", [fmt_row(ox[i])])
-    if times_s is not None:
-        lines = [_timestamp_line(t) for t in np.asarray(times_s, dtype=np.float64)]
-        atomic_write_lines(d / "velodyne_points" / "timestamps.txt", lines)
+    t = np.arange(len(scans)) * FRAME_DT_S if times_s is None else np.asarray(times_s, float)
+    if t.shape != (len(scans),):
+        raise ValueError(f"times_s must be ({len(scans)},), got {t.shape}")
+    lines = [_timestamp_line(v) for v in t]
+    for sensor in ("velodyne_points", "oxts"):
+        atomic_write_lines(d / sensor / "timestamps.txt", lines)
     write_raw_calib(date_dir, calib)
     return d
+
+
+# KITTI raw 2011_09_26's calib_imu_to_velo.txt (R rounded to the identity): the IMU sits
+# 0.81 m behind, 0.32 m left of and 0.80 m below the Velodyne
+T_VELO_FROM_IMU_2011_09_26 = np.array(
+    [[1.0, 0, 0, -0.8086759], [0, 1.0, 0, 0.3195559], [0, 0, 1.0, -0.7997231], [0, 0, 0, 1]]
+)
+
+
+def tracking_calib_of(sequence: Sequence) -> TrackingCalib:
+    """A raw calibration of a sequence: its own TrackingCalib, or an odometry calibration
+    (camera 0 rectified already, so ``R_rect`` = I) with 2011_09_26's IMU-to-Velodyne."""
+    calib = getattr(sequence, "calib", None)
+    if isinstance(calib, TrackingCalib):
+        return calib
+    if calib is None or not hasattr(calib, "T_cam0_from_lidar"):
+        raise ValueError(f"sequence {sequence.name!r} has no KITTI calibration to write")
+    return TrackingCalib(
+        calib.P0,
+        calib.P1,
+        calib.P2,
+        calib.P3,
+        R_rect=np.eye(3),
+        T_cam_from_velo=calib.T_cam0_from_lidar,
+        T_velo_from_imu=T_VELO_FROM_IMU_2011_09_26,
+    )
+
+
+def write_raw_drive_of(
+    sequence: Sequence, root: str | Path, drive: str, frames: range | None = None
+) -> Path:
+    """Write ``frames`` (default: all) of a sequence with poses (the twin, a KITTI
+    sequence) as the raw drive ``root/DATE/drive``: its scans, oxts that give back its
+    poses (:func:`~flowcore.kitti.oxts.poses_to_oxts`), its calibration
+    (:func:`tracking_calib_of`) and timestamps. Returns the drive folder."""
+    frames = range(len(sequence)) if frames is None else frames
+    calib = tracking_calib_of(sequence)
+    fs = [sequence.frame(i) for i in frames]
+    if any(f.T_world_from_lidar is None for f in fs):
+        raise ValueError(f"sequence {sequence.name!r} has no poses to turn into oxts")
+    T_world_from_imu = np.stack([f.T_world_from_lidar for f in fs]) @ nearest_rigid(
+        calib.T_velo_from_imu
+    )
+    return write_raw_drive(
+        root,
+        drive,
+        [f.points_lidar for f in fs],
+        poses_to_oxts(T_world_from_imu),
+        calib,
+        times_s=np.array([f.timestamp_s for f in fs]) - fs[0].timestamp_s,
+    )
 
 
 class KittiRawSequence(Sequence):
@@ -294,6 +351,8 @@ __all__ = [
     "is_raw_drive_id",
     "read_raw_calib",
     "read_raw_timestamps",
+    "tracking_calib_of",
     "write_raw_calib",
     "write_raw_drive",
+    "write_raw_drive_of",
 ]
