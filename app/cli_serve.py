@@ -1,6 +1,5 @@
 """``flowviz serve --seq 09 [--data KITTI_ROOT] [--checkpoint CKPT] [--camera-checkpoint
-CKPT] [--host 127.0.0.1] [--port 8000] [--viser-port 8080]`` (DESIGN.md command-line
-contract)."""
+CKPT] [--host 127.0.0.1] [--port 8000] [--viser-port 8080]`` (docs/app.md)."""
 
 from __future__ import annotations
 
@@ -10,15 +9,48 @@ from pathlib import Path
 
 from app.config import ServeConfig
 
+DEFAULT_PORT = 8000
+DEFAULT_VISER_PORT = 8080
+
+EPILOG = f"""\
+data layouts (--data ROOT; without it --seq NN is the synthetic twin NN, 00-21):
+  KITTI odometry  ROOT/sequences/NN/velodyne/NNNNNN.bin + calib.txt [+ times.txt, image_2/]
+                  [+ ROOT/poses/NN.txt]; --seq NN. Without poses (sequences 11-21, your own
+                  drive) frames and views work; the reference trajectory and the metrics that
+                  need it are null, with the reason.
+  KITTI tracking  ROOT/training/velodyne/NNNN/ + oxts/NNNN.txt + calib/NNNN.txt
+                  [+ label_02/NNNN.txt, image_02/NNNN/]; --seq NNNN. Poses from oxts.
+  KITTI raw       ROOT/DATE/DATE_drive_NNNN_sync/velodyne_points/data/*.bin + oxts/data/*.txt
+                  [+ image_02/data/] and ROOT/DATE/calib_velo_to_cam.txt, calib_imu_to_velo.txt,
+                  calib_cam_to_cam.txt (pykitti's raw layout); --seq DATE_drive_NNNN_sync.
+                  Poses from oxts. ROOT may also be the DATE folder itself.
+  A sequence is checked when it is opened: one that cannot be served (no scans, no
+  calib.txt, a bad file) stops the start with one line naming the file (exit 2). The page
+  lists every sequence of ROOT and the twins (as twin-NN beside a KITTI root).
+
+ports: the page and REST API on --port (default {DEFAULT_PORT}), the 3D viewer on --viser-port
+(default {DEFAULT_VISER_PORT}), both on --host (default 127.0.0.1: this machine only).
+docs: docs/app.md (the app and its REST API), docs/evaluation.md (the metrics).
+"""
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seq", default="09", help="sequence id (the synthetic twin NN without --data)")
+    from flowcore.sources import DATA_ROOT_HELP
+
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = EPILOG
+    p.add_argument(
+        "--seq",
+        default="09",
+        help="sequence id served first (default 09): the twin NN without --data; with it NN "
+        "(odometry), NNNN (tracking) or DATE_drive_NNNN_sync (raw)",
+    )
     p.add_argument(
         "--data",
         type=Path,
         default=None,
         metavar="KITTI_ROOT",
-        help="KITTI odometry or tracking root",
+        help=DATA_ROOT_HELP + "; default: the synthetic twin",
     )
     p.add_argument(
         "--checkpoint",
@@ -40,13 +72,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="127.0.0.1",
         help="interface to bind (default 127.0.0.1: this machine only)",
     )
-    p.add_argument("--port", type=_port, default=8000, help="REST API and dashboard port")
-    p.add_argument("--viser-port", type=_port, default=8080, help="3D viewer port")
+    p.add_argument(
+        "--port",
+        type=_port,
+        default=DEFAULT_PORT,
+        help=f"REST API and page port (default {DEFAULT_PORT})",
+    )
+    p.add_argument(
+        "--viser-port",
+        type=_port,
+        default=DEFAULT_VISER_PORT,
+        help=f"3D viewer port (default {DEFAULT_VISER_PORT})",
+    )
     p.add_argument(
         "--precision",
         choices=("auto", "fp32", "bf16"),
         default="auto",
-        help="network inference precision (auto: bf16 autocast where the CPU has bf16 units)",
+        help="network inference precision (default auto: bf16 autocast where the CPU has bf16 units)",
     )
 
 

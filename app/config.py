@@ -1,4 +1,4 @@
-"""Settings of one ``flowviz serve`` process (the command-line contract in DESIGN.md)."""
+"""Settings of one ``flowviz serve`` process (``flowviz serve --help``, docs/app.md)."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ class ServeConfig:
 
     Attributes:
         seq: sequence id served first (a twin id without ``data_root``).
-        data_root: KITTI odometry or tracking root; None serves the synthetic twin.
+        data_root: KITTI odometry, tracking or raw root; None serves the synthetic twin.
         checkpoint: model checkpoint; None takes the shipped one (untrained weights, with a
             warning, when this build ships none).
         camera_checkpoint: camera checkpoint (frontend + backend, paper Sec. IV) behind the

@@ -19,6 +19,11 @@ def shared_data_dir() -> Path | None:
     return None
 
 
+def shipped_config_names() -> list[str]:
+    """Names of the configs shipped with the package (``flowcore/configs/*.yaml``), sorted."""
+    return sorted(p.stem for p in (PACKAGE_DIR / "configs").glob("*.yaml"))
+
+
 def cache_dir() -> Path:
     """Root of generated data (twin sequences): ``$FLOWVIZ_CACHE`` or ``~/.cache/flowviz``."""
     env = os.environ.get("FLOWVIZ_CACHE")

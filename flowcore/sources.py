@@ -13,6 +13,11 @@ from pathlib import Path
 from flowcore.errors import SequenceNotFoundError
 from flowcore.frame import Sequence
 
+DATA_ROOT_HELP = (
+    "KITTI root: odometry (sequences/NN/velodyne + calib.txt; poses/NN.txt optional), "
+    "tracking (training/velodyne/NNNN + oxts + calib) or raw (DATE/DATE_drive_NNNN_sync/"
+    "velodyne_points + oxts, the DATE calib_*.txt files; --seq DATE_drive_NNNN_sync)"
+)
 _TWIN_ID = re.compile(r"^\d{2}$")
 _KITTI_ID = re.compile(r"^\d{2}$|^\d{4}$|^\d{4}_\d{2}_\d{2}_drive_\d{4}_sync$")
 TWIN_IDS = tuple(f"{i:02d}" for i in range(22))

@@ -1,4 +1,4 @@
-// flowviz dashboard: every number and image comes from the REST API (DESIGN.md).
+// flowviz dashboard: every number and image comes from the REST API (docs/app.md).
 // The current frame is shared with the viser viewer through /api/current: this page
 // long-polls it (GET ?after=version) and writes it (PUT) when the user navigates.
 "use strict";

@@ -1,4 +1,4 @@
-"""The ``flowviz`` command line (contract in DESIGN.md).
+"""The ``flowviz`` command line (usage in README.md and docs/, one page per command).
 
 Each subcommand lives in its own module under :mod:`flowcore.cli` exposing
 ``add_arguments(parser)`` and ``run(args) -> int``. Modules are imported lazily so that
@@ -34,8 +34,33 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+# where each command is documented, in the project's own docs (shown by ``flowviz --help``)
+DOCS: dict[str, str] = {
+    "serve": "docs/app.md",
+    "simulate": "docs/sim.md",
+    "gridmap": "docs/grid.md",
+    "train": "docs/model.md, docs/results.md",
+    "eval": "docs/evaluation.md, docs/metrics.md",
+    "eval-odometry": "docs/metrics.md",
+    "extract": "docs/extract.md, docs/camera_pipeline.md",
+    "bench": "docs/results.md",
+}
+
+
+def _epilog() -> str:
+    lines = ["documentation: README.md, and per command (`flowviz COMMAND --help` for flags):"]
+    lines += [f"  {name:<14}{DOCS[name]}" for name in COMMANDS if name in DOCS]
+    return "\n".join(lines)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="flowviz", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="flowviz",
+        description="flowviz: self-supervised scene flow on KITTI lidar grid maps and camera "
+        "images",
+        epilog=_epilog(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)

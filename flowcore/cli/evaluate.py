@@ -34,8 +34,15 @@ def parse_frames(text: str, n: int) -> range:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seq", required=True, help="sequence id (twin NN when no --data)")
-    p.add_argument("--data", type=Path, default=None, help="KITTI root (odometry or tracking)")
+    p.add_argument(
+        "--seq",
+        required=True,
+        help="sequence id: the twin NN without --data; with it NN (odometry), NNNN "
+        "(tracking) or DATE_drive_NNNN_sync (raw)",
+    )
+    from flowcore.sources import DATA_ROOT_HELP
+
+    p.add_argument("--data", type=Path, default=None, help=DATA_ROOT_HELP)
     p.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped checkpoint")
     p.add_argument("--frames", default="0:200", help="A:B, B exclusive (default 0:200)")
     p.add_argument(

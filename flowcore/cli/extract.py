@@ -36,8 +36,15 @@ FLOW_CHOICES = ("model", "gt", "dis")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seq", required=True, help="sequence id (twin NN when no --data)")
-    p.add_argument("--data", type=Path, default=None, help="KITTI root (odometry or tracking)")
+    p.add_argument(
+        "--seq",
+        required=True,
+        help="sequence id: the twin NN without --data; with it NN (odometry), NNNN "
+        "(tracking) or DATE_drive_NNNN_sync (raw)",
+    )
+    from flowcore.sources import DATA_ROOT_HELP
+
+    p.add_argument("--data", type=Path, default=None, help=DATA_ROOT_HELP)
     p.add_argument(
         "--frame", type=int, required=True, help="frame I >= 1: the pair (I-1, I), as in the app"
     )

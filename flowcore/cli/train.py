@@ -18,7 +18,13 @@ from pathlib import Path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", required=True, help="YAML config, or a shipped name: id1 ... id5")
+    from flowcore.paths import shipped_config_names
+
+    p.add_argument(
+        "--config",
+        required=True,
+        help="YAML config, or the name of a shipped one: " + ", ".join(shipped_config_names()),
+    )
     p.add_argument("--out", required=True, type=Path, help="run folder")
     p.add_argument(
         "--steps", type=int, default=None, help="step budget (overrides the schedule's epochs)"
@@ -55,7 +61,12 @@ def run(args: argparse.Namespace) -> int:
         try:
             cfg_path = shipped_config_path(args.config)
         except FileNotFoundError:
-            raise FlowvizError(f"{args.config}: no such config file or shipped config") from None
+            from flowcore.paths import shipped_config_names
+
+            raise FlowvizError(
+                f"{args.config}: no such config file or shipped config (shipped: "
+                f"{', '.join(shipped_config_names())})"
+            ) from None
     from flowcore.camera.train_config import is_camera_config
     from flowcore.config_io import load_yaml
 
