@@ -29,7 +29,8 @@ class CameraPairResult:
     frame_1, frame_2: the pair; K: (3, 3) intrinsics of the images.
     flow: the flow used; extraction: the levels; scores: per level (twin) or None.
     image_1: (H, W, 3) uint8 of frame 1 (for the overlay) or None.
-    reference_norm_m: |t| of the camera motion under the poses.
+    reference_norm_m: |t| of the camera motion under the poses; None for a sequence
+        without poses (level 0 is then given with its unit translation only).
     """
 
     frame_1: Frame
@@ -39,7 +40,7 @@ class CameraPairResult:
     extraction: CameraExtraction
     scores: list[CameraLevelScore] | None
     image_1: np.ndarray | None
-    reference_norm_m: float
+    reference_norm_m: float | None
 
     def record(self) -> dict:
         return camera_extraction_record(
@@ -149,5 +150,7 @@ def extract_camera_pair(
             ego_motion=ego_camera_motion(frame_1, frame_2),
             agent_motions=agent_camera_motions(frame_1.boxes, frame_2.boxes, T_cam_from_lidar),
         )
-    norm = reference_translation_norm(ego_lidar_motion(frame_1, frame_2), T_cam_from_lidar)
+    norm = None
+    if frame_1.T_world_from_lidar is not None and frame_2.T_world_from_lidar is not None:
+        norm = reference_translation_norm(ego_lidar_motion(frame_1, frame_2), T_cam_from_lidar)
     return CameraPairResult(frame_1, frame_2, K, flow, extraction, scores, image_1, norm)

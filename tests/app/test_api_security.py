@@ -76,6 +76,8 @@ def test_the_catalogue_is_the_only_way_in(client, state):
     opened = []
     original = state.catalogue._opener
     state.catalogue._opener = lambda seq, root: opened.append(seq) or original(seq, root)
-    for seq in ("10", "../09", "00", "09/..", "%2e"):
+    # every twin 00-21 is listed; anything else never reaches the opener
+    for seq in ("22", "../09", "twin-09", "099", "09/..", "%2e"):
         client.get(f"/api/sequences/{seq}")
     assert opened == []
+    assert client.get("/api/sequences/10").status_code == 200 and opened == ["10"]

@@ -188,3 +188,62 @@ def test_the_real_tracking_root_without_scans_is_refused_by_serve(shared_kitti, 
     root = shared_kitti / "tracking"
     argv = ["serve", "--data", str(root), "--seq", "0000", "--port", "18933"]
     _refused(capsys, [*argv, "--viser-port", "18934"], root / "training/velodyne/0000")
+
+
+def _camera_frames(pose: bool) -> tuple[Frame, Frame]:
+    P2 = np.column_stack([[[120.0, 0, 80], [0, 120.0, 30], [0, 0, 1]], [0, 0, 0]])
+    T = np.eye(4) if pose else None
+    return tuple(
+        Frame(i, np.zeros((0, 4), np.float32), T, P2=P2, T_cam2_from_lidar=np.eye(4))
+        for i in (0, 1)
+    )
+
+
+def test_camera_extraction_without_poses_gives_the_unscaled_ego_motion():
+    from flowcore.camera.flows import CameraPairFlow
+    from flowcore.camera.pair import extract_camera_pair
+
+    h, w = 60, 160
+    K = np.array([[120.0, 0, 80], [0, 120.0, 30], [0, 0, 1]])
+    rng = np.random.default_rng(0)
+    depth = 8.0 + 30.0 * rng.random((h, w))
+    ego = se3_from_xyz_rpy(0.02, 0.01, -1.0, 0.001, 0.004, -0.02)
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    rays = np.linalg.inv(K) @ np.stack([u.ravel(), v.ravel(), np.ones(u.size)])
+    x2 = K @ (ego[:3, :3] @ (rays * depth.ravel()) + ego[:3, 3:])
+    flow = (x2[:2] / x2[2] - np.stack([u.ravel(), v.ravel()])).reshape(2, h, w)
+    pair_flow = CameraPairFlow(flow.astype(np.float32), np.ones((h, w), np.float32), "dis")
+    r = extract_camera_pair(*_camera_frames(pose=False), pair_flow, None, depth=1)
+    assert r.reference_norm_m is None
+    level0 = r.record()["levels"][0]
+    assert "scale_m" not in level0["motion"]  # no poses, no scale: the unit translation only
+    with_poses = extract_camera_pair(*_camera_frames(pose=True), pair_flow, None, depth=1)
+    assert with_poses.reference_norm_m == 0.0  # two equal poses: the scale is there, zero
+
+
+def test_camera_eval_without_poses_says_it_needs_them():
+    from flowcore.errors import FlowvizError
+    from flowcore.eval.camera_runner import evaluate_camera
+
+    class NoPoses(Sequence):
+        name = "own"
+
+        def __len__(self) -> int:
+            return 2
+
+        def frame(self, index: int) -> Frame:
+            f = _camera_frames(pose=False)[self._check_index(index)]
+            image = np.full((60, 160, 3), 90 + 40 * index, np.uint8)
+            return Frame(
+                f.index,
+                f.points_lidar,
+                None,
+                image=image,
+                P2=f.P2,
+                T_cam2_from_lidar=f.T_cam2_from_lidar,
+            )
+
+    with pytest.raises(
+        FlowvizError, match="frame 0 has no pose: the camera odometry takes its scale"
+    ):
+        evaluate_camera(NoPoses(), frames=range(2), progress=False, network=None)

@@ -172,7 +172,7 @@ def test_camera_view_errors_are_json_4xx(twin, client, images_only):
     _error(twin.get(f"{BASE}/2/camera/depth.png"), 404, "unknown camera view")
     _error(twin.get(f"{BASE}/2/camera/scene_flow.png"), 404, "unknown camera view")
     _error(twin.get(f"{BASE}/99999/camera/image.png"), 404, "out of range")
-    _error(twin.get("/api/sequences/10/frames/2/camera/image.png"), 404, "unknown sequence")
+    _error(twin.get("/api/sequences/22/frames/2/camera/image.png"), 404, "unknown sequence")
     assert twin.get(f"{BASE}/2/camera/image.png?flow=lidar").status_code == 422
     _error(client.get(f"{BASE}/2/camera/image.png"), 404, "no camera images")
     _error(images_only.get(f"{BASE}/2/camera/optical_flow.png?flow=gt"), 422, "ground truth")
