@@ -36,7 +36,8 @@ class KittiTrackingSequence(Sequence):
     oxts/NNNN.txt (one line per frame: the sequence length) and calib/NNNN.txt are
     required. Scans, images and labels are optional, so that a sequence with labels and
     GPS/IMU only still gives :meth:`poses` and :meth:`boxes`; :meth:`frame` then raises
-    DataFormatError naming the missing scan. Frames are 0.1 s apart (tracking has no times).
+    DataFormatError naming the missing scan (and :func:`flowcore.kitti.open_kitti`, which
+    the commands and the app open through, refuses such a sequence at once). Frames are 0.1 s apart (tracking has no times).
 
     Raises:
         SequenceNotFoundError: ``root`` is missing or a file, or there is no oxts file of the
