@@ -101,6 +101,22 @@ def test_a_written_drive_reads_back(tmp_path):
     assert len(open_kitti(tmp_path / "2011_09_26", DRIVE)) == 4
 
 
+def test_a_drive_with_camera_images(tmp_path):
+    import cv2
+
+    d = write_raw_drive_of(Drive(2), tmp_path, DRIVE)
+    (d / "image_02/data").mkdir(parents=True)
+    bgr = np.zeros((5, 7, 3), np.uint8)
+    bgr[..., 2] = 255  # red in OpenCV's order
+    cv2.imwrite(str(d / "image_02/data/0000000001.png"), bgr)
+    seq = KittiRawSequence(tmp_path, DRIVE)
+    assert seq.frame(0).image is None and seq.frame(0).P2 is None
+    f = seq.frame(1)
+    assert f.image.shape == (5, 7, 3) and f.image[0, 0].tolist() == [255, 0, 0]  # RGB
+    np.testing.assert_array_equal(f.P2, CALIB.P2)
+    np.testing.assert_allclose(f.T_cam2_from_lidar, CALIB.T_cam2_from_lidar)
+
+
 def test_pykitti_reads_the_same_drive(tmp_path):
     pykitti = pytest.importorskip("pykitti")
     write_raw_drive_of(Drive(), tmp_path, DRIVE)
