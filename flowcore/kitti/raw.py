@@ -332,7 +332,8 @@ class KittiRawSequence(Sequence):
     def frame(self, index: int) -> Frame:
         i = self._check_index(index)
         image_path = self.image_dir / f"{i:0{RAW_WIDTH}d}.png"
-        has_image = image_path.is_file()
+        with os_errors_as_data_errors(image_path):
+            has_image = image_path.is_file()
         return Frame(
             index=i,
             points_lidar=read_velodyne_bin(self.scan_paths[i]),
