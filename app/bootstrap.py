@@ -83,7 +83,14 @@ def build_state(
         pipeline.checkpoint_path, untrained=pipeline.checkpoint_path is None
     )
     catalogue = Catalogue.for_serve(config.seq, config.data_root, opener=opener)
-    store = ModelStore(pipeline.model, pipeline.model_config, origin, save_dir=config.save_dir)
+    store = ModelStore(
+        pipeline.model,
+        pipeline.model_config,
+        origin,
+        save_dir=config.save_dir,
+        max_saves=config.max_saves,
+        max_save_mb=config.max_save_mb,
+    )
     seq = normalise_seq_id(config.seq)  # Catalogue.for_serve always lists it
     return AppState(
         catalogue=catalogue,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
@@ -45,6 +45,12 @@ class ServeConfig:
         save_dir: "Save as" writes only inside this folder (None: the working directory at
             start-up), so a request cannot create files elsewhere on the machine.
         long_poll_max_s: longest a ``GET /api/current?after=`` request waits.
+        allow_hosts: more names the ``Host`` header may carry (``--allow-host``), beyond
+            ``host``, localhost, 127.0.0.1 and ::1 (:mod:`app.security`).
+        token: required on every request and the viewer websocket when set (``flowviz
+            serve`` sets one when ``host`` is not loopback); never printed by ``repr``.
+        max_saves, max_save_mb: most "Save as" checkpoints the save folder may hold, and
+            their total size (a client cannot fill the disk).
     """
 
     seq: str = "09"
@@ -59,6 +65,10 @@ class ServeConfig:
     max_trajectory_compute: int = 16
     save_dir: Path | None = None
     long_poll_max_s: float = 30.0
+    allow_hosts: tuple[str, ...] = ()
+    token: str | None = field(default=None, repr=False)
+    max_saves: int = 20
+    max_save_mb: float = 500.0
     precision: str = (
         "auto"  # network inference: auto (bf16 where the CPU has bf16 units) | fp32 | bf16
     )

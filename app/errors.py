@@ -14,11 +14,12 @@ from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from starlette.concurrency import run_in_threadpool
 
 from app.camera import NoCamera
 from app.catalogue import UnknownSequence
 from app.jobs import JobConflict
-from app.model_store import SaveRefused
+from app.model_store import BadSaveName, SaveFailed, SaveRefused
 from app.state import FrameOutOfRange, NoPair
 from app.views import ViewUnavailable
 from flowcore.errors import FlowvizError
@@ -33,6 +34,8 @@ STATUS: tuple[tuple[type[BaseException], int], ...] = (
     (NoCamera, 404),
     (NoPair, 409),
     (JobConflict, 409),
+    (BadSaveName, 422),
+    (SaveFailed, 507),  # a full disk, or the save folder's quota reached
     (SaveRefused, 409),
     (FlowvizError, 422),  # bad data on disk or a bad checkpoint: the message names the file
 )
@@ -52,10 +55,49 @@ def _handler(status: int):
     return handle
 
 
+MAX_ERRORS = 20  # errors listed in a 422; the rest are counted
+MAX_ECHO_CHARS = 80  # an echoed ``input`` longer than this (as JSON) is cut to a string
+
+
 async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
-    # FastAPI's own handler echoes the input, and an input of NaN (valid for Python's JSON
-    # parser) would make the error response itself unencodable: a 500 for a bad request.
-    return JSONResponse({"detail": _json_safe(jsonable_encoder(exc.errors()))}, status_code=422)
+    # FastAPI's own handler echoes the whole input once per error, and an input of NaN
+    # (valid for Python's JSON parser) would make the error response itself unencodable:
+    # a 500 for a bad request. Formatted in a worker thread, so a large body's many errors
+    # never hold the event loop (the body itself is capped by app.security).
+    detail = await run_in_threadpool(format_errors, exc.errors())
+    return JSONResponse({"detail": detail}, status_code=422)
+
+
+def format_errors(errors) -> list:
+    """At most :data:`MAX_ERRORS` errors, each echoed ``input`` shortened, all JSON-safe."""
+    errors = list(errors)
+    out = []
+    for err in errors[:MAX_ERRORS]:
+        err = dict(err)
+        if "input" in err:
+            err["input"] = _short(err["input"])
+        if "ctx" in err and len(repr(err["ctx"])) > 4 * MAX_ECHO_CHARS:
+            err["ctx"] = _short(repr(err["ctx"]))
+        out.append(_json_safe(jsonable_encoder(err)))
+    if len(errors) > MAX_ERRORS:
+        out.append(
+            {
+                "type": "too_many_errors",
+                "loc": ["body"],
+                "msg": f"{len(errors) - MAX_ERRORS} more errors not listed",
+            }
+        )
+    return out
+
+
+def _short(value):
+    """``value`` when short; else the start of its text and its length."""
+    if value is None or isinstance(value, (bool, int, float)):
+        return value
+    text = value if isinstance(value, str) else repr(value)
+    if len(text) <= MAX_ECHO_CHARS:
+        return value if isinstance(value, (str, dict, list, tuple)) else text
+    return f"{text[:MAX_ECHO_CHARS]}... ({len(text):,} characters)"
 
 
 def _json_safe(obj):

@@ -15,6 +15,7 @@ from typing import Literal
 
 JobStateName = Literal["queued", "running", "done", "failed", "discarded"]
 MAX_JOBS = 64
+MIN_LR = 1e-8  # below this Adam's steps vanish (5e-324, a denormal, was accepted)
 MAX_FINETUNE_STEPS = 50  # one request's worth of optimiser steps (a few seconds on a CPU)
 
 
@@ -35,8 +36,8 @@ class FinetuneSettings:
             raise ValueError(
                 f"steps must be an int in [1, {MAX_FINETUNE_STEPS}], got {self.steps!r}"
             )
-        if not (0.0 < self.lr <= 1e-2):
-            raise ValueError(f"lr must be in (0, 0.01], got {self.lr!r}")
+        if not (MIN_LR <= self.lr <= 1e-2):
+            raise ValueError(f"lr must be in [{MIN_LR:g}, 0.01], got {self.lr!r}")
         if not (0.0 <= self.sigma_cells <= 8.0):
             raise ValueError(f"sigma_cells must be in [0, 8], got {self.sigma_cells!r}")
 

@@ -21,11 +21,16 @@ from app.routers import (
     trajectory,
 )
 from app.routers.page import STATIC_DIR
+from app.security import GuardPolicy, RequestGuard
 from app.state import AppState
 from flowcore import __version__
 
 
-def create_app(state: AppState, *, viewer_port: int | None = None) -> FastAPI:
+def create_app(
+    state: AppState, *, viewer_port: int | None = None, policy: GuardPolicy | None = None
+) -> FastAPI:
+    """The app; ``policy`` (default: from ``state.config``: its host, ``allow_hosts`` and
+    token) is the request guard of :mod:`app.security`."""
     app = FastAPI(
         title="flowviz",
         version=__version__,
@@ -51,4 +56,8 @@ def create_app(state: AppState, *, viewer_port: int | None = None) -> FastAPI:
         app.include_router(r.router)
     install_error_handlers(app)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    cfg = state.config
+    if policy is None:
+        policy = GuardPolicy.for_bind(cfg.host, cfg.allow_hosts, cfg.token)
+    app.add_middleware(RequestGuard, policy=policy)
     return app

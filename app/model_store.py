@@ -7,12 +7,21 @@ folder (requests come from the network; they must not create files anywhere). Sa
 checkpoint is written to a temp file in the target folder, then hard-linked to the target
 name (``os.link`` fails if the name exists, so two concurrent saves cannot both win), then
 the temp name is removed.
+
+Names are restricted: every part of the path below the save folder must match
+:data:`SAFE_NAME` (letters, digits, ``.``, ``_``, ``-``; 1 to 64 characters; not starting
+with ``.``), else :class:`BadSaveName` (422). A write that fails for lack of space (or any
+other ``OSError``) is :class:`SaveFailed` (507), and so is a save that would take the folder
+past ``max_saves`` checkpoints or ``max_save_mb`` megabytes (checkpoint files directly in
+the save folder and its subfolders, counted at each save).
 """
 
 from __future__ import annotations
 
 import copy
+import errno
 import os
+import re
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,8 +33,20 @@ from flowcore.model.config import ModelConfig
 CHECKPOINT_SUFFIXES = (".pt", ".pth", ".ckpt")
 
 
+SAFE_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}")
+MAX_SCANNED_FILES = 10_000  # the quota scan stops here (and refuses: the folder is too full)
+
+
 class SaveRefused(ValueError):
     """A Save-as target that would overwrite something, or that cannot be written."""
+
+
+class BadSaveName(SaveRefused):
+    """A Save-as name outside the safe character set (or too long)."""
+
+
+class SaveFailed(SaveRefused):
+    """The disk is full, the write failed, or the save folder's quota is reached."""
 
 
 @dataclass(frozen=True)
@@ -45,6 +66,8 @@ class ModelStore:
         origin: ModelOrigin,
         *,
         save_dir: Path | None = None,
+        max_saves: int = 20,
+        max_save_mb: float = 500.0,
     ):
         # A private deep copy: nothing that runs later (finetuning mutates models in place)
         # can reach these tensors.
@@ -52,6 +75,8 @@ class ModelStore:
         self.model_config = model_config
         self.origin = origin
         self.save_dir = Path(os.path.realpath(save_dir if save_dir is not None else Path.cwd()))
+        self.max_saves = max_saves
+        self.max_save_mb = max_save_mb
 
     def fresh_model(self) -> torch.nn.Module:
         """A new copy of the loaded weights (for "Reset")."""
@@ -69,6 +94,7 @@ class ModelStore:
         if not p.is_absolute():
             p = self.save_dir / p
         p = Path(os.path.normpath(p))
+        _check_names(p, self.save_dir)
         real_parent = Path(os.path.realpath(p.parent))
         if real_parent != self.save_dir and self.save_dir not in real_parent.parents:
             raise SaveRefused(
@@ -94,22 +120,79 @@ class ModelStore:
         from flowcore.train.checkpoint import save_checkpoint
 
         target = self.check_save_target(path)
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.saving-")
+        self._check_quota()
+        try:
+            fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.saving-")
+        except OSError as exc:
+            raise _failed(target, exc) from None
         os.close(fd)
         try:
-            save_checkpoint(tmp, model, self.model_config, **extra)
+            try:
+                save_checkpoint(tmp, model, self.model_config, **extra)
+            except OSError as exc:
+                raise _failed(target, exc) from None
             try:
                 os.link(tmp, target)
             except FileExistsError:
                 raise SaveRefused(
                     f"{target}: already exists; Save as never overwrites, choose a new file"
                 ) from None
+            except OSError as exc:
+                raise _failed(target, exc) from None
         finally:
             try:
                 os.unlink(tmp)
             except FileNotFoundError:
                 pass
         return target
+
+    def saved(self) -> tuple[int, int]:
+        """(count, total bytes) of the checkpoint files under the save folder."""
+        count = total = 0
+        for root, dirs, files in os.walk(self.save_dir):
+            dirs[:] = [d for d in dirs if not d.startswith(".")]
+            for name in files:
+                if name.endswith(CHECKPOINT_SUFFIXES):
+                    try:
+                        total += os.stat(os.path.join(root, name)).st_size
+                    except OSError:
+                        continue
+                    count += 1
+                    if count >= MAX_SCANNED_FILES:
+                        return count, total
+        return count, total
+
+    def _check_quota(self) -> None:
+        count, total = self.saved()
+        if count >= self.max_saves:
+            raise SaveFailed(
+                f"{self.save_dir}: holds {count} checkpoints, the limit for Save as is "
+                f"{self.max_saves}; remove some first"
+            )
+        if total >= self.max_save_mb * 1e6:
+            raise SaveFailed(
+                f"{self.save_dir}: checkpoints there take {total / 1e6:.0f} MB, the limit for "
+                f"Save as is {self.max_save_mb:.0f} MB; remove some first"
+            )
+
+
+def _check_names(p: Path, save_dir: Path) -> None:
+    try:
+        parts = p.relative_to(save_dir).parts
+    except ValueError:
+        return  # outside the save folder: refused next, with that reason
+    for part in parts:
+        if not SAFE_NAME.fullmatch(part):
+            shown = part if len(part) <= 40 else f"{part[:40]}... ({len(part)} characters)"
+            raise BadSaveName(
+                f"{shown!r}: not a safe file name; use 1 to 64 letters, digits, '.', '_' or "
+                "'-', not starting with '.'"
+            )
+
+
+def _failed(target: Path, exc: OSError) -> SaveFailed:
+    why = "the disk is full" if exc.errno in (errno.ENOSPC, errno.EDQUOT) else exc.strerror
+    return SaveFailed(f"{target}: could not be written ({why}); nothing was saved")
 
 
 def _same_file(a: Path, b: Path) -> bool:

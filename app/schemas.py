@@ -13,12 +13,13 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, create_model
 
-from app.jobs import MAX_FINETUNE_STEPS
+from app.jobs import MAX_FINETUNE_STEPS, MIN_LR
 from app.state import LOSS_WEIGHT_FIELDS, MAX_FPS, MIN_FPS
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # strict: ``false`` or ``"1"`` is not a number, ``1`` is not a bool (an int is a float)
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
@@ -173,7 +174,7 @@ class TrajectoryOut(BaseModel):
 # -- loss weights, finetune, model ------------------------------------------------------------
 LossWeightsUpdate = create_model(
     "LossWeightsUpdate",
-    __config__=ConfigDict(extra="forbid"),
+    __config__=ConfigDict(extra="forbid", strict=True),
     **{
         name: (FiniteFloat | None, Field(default=None, ge=0.0, le=1000.0))
         for name in LOSS_WEIGHT_FIELDS
@@ -186,7 +187,7 @@ LossWeightsOut = create_model(
 
 class FinetuneSettingsBody(Strict):
     steps: int | None = Field(default=None, ge=1, le=MAX_FINETUNE_STEPS)
-    lr: FiniteFloat | None = Field(default=None, gt=0.0, le=1e-2)
+    lr: FiniteFloat | None = Field(default=None, ge=MIN_LR, le=1e-2)
     sigma_cells: FiniteFloat | None = Field(default=None, ge=0.0, le=8.0)
 
 

@@ -6,15 +6,18 @@ import dataclasses
 
 from fastapi import APIRouter, Request
 
-from app.deps import StateDep
 from app.schemas import CacheOut, HealthOut, ModelOut
 from flowcore import __version__
 
 router = APIRouter(tags=["health"])
 
+# async: answered on the event loop itself, so it never queues for a worker thread behind
+# long requests (it only reads counters under the state's short-held lock).
+
 
 @router.get("/api/health", response_model=HealthOut)
-def health(state: StateDep, request: Request) -> HealthOut:
+async def health(request: Request) -> HealthOut:
+    state = request.app.state.flowviz  # not StateDep: a sync dependency takes a worker thread
     return HealthOut(
         status="ok",
         version=__version__,

@@ -24,7 +24,14 @@ def reset(state: StateDep) -> ModelOut:
 
 
 @router.post(
-    "/api/model/save", response_model=SaveOut, status_code=201, responses={409: {"model": ErrorOut}}
+    "/api/model/save",
+    response_model=SaveOut,
+    status_code=201,
+    responses={
+        409: {"model": ErrorOut, "description": "exists, outside the save folder, bad suffix"},
+        422: {"model": ErrorOut, "description": "not a safe file name"},
+        507: {"model": ErrorOut, "description": "disk full, or the save quota is reached"},
+    },
 )
 def save_as(body: SaveRequest, state: StateDep) -> SaveOut:
     path = state.save_model_as(body.path)

@@ -6,7 +6,7 @@ from fastapi import APIRouter
 
 from app.camera import CAMERA_VIEWS
 from app.deps import SeqDep, StateDep
-from app.schemas import SequenceDetail, SequenceSummary
+from app.schemas import ErrorOut, SequenceDetail, SequenceSummary
 from app.views import FLOW_VIEWS, LAYER_VIEWS, LEGENDS, MASK_VIEWS
 
 router = APIRouter(tags=["sequences"])
@@ -27,7 +27,9 @@ def list_sequences(state: StateDep) -> list[SequenceSummary]:
     ]
 
 
-@router.get("/api/sequences/{seq}", response_model=SequenceDetail)
+@router.get(
+    "/api/sequences/{seq}", response_model=SequenceDetail, responses={404: {"model": ErrorOut}}
+)
 def sequence_detail(seq: SeqDep, state: StateDep) -> SequenceDetail:
     source = state.catalogue.entry(seq).source
     flows = [v for v in FLOW_VIEWS if v != "gt_flow" or source == "twin"]

@@ -21,5 +21,9 @@ def state(tmp_path) -> Iterator[AppState]:
 
 @pytest.fixture
 def client(state: AppState) -> Iterator[TestClient]:
-    with TestClient(create_app(state, viewer_port=None), raise_server_exceptions=False) as c:
+    with TestClient(
+        create_app(state, viewer_port=None),
+        base_url="http://127.0.0.1",
+        raise_server_exceptions=False,
+    ) as c:
         yield c

@@ -18,6 +18,7 @@ from hypothesis import HealthCheck, Phase, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from app.main import create_app  # noqa: E402
+from app.security import GuardPolicy  # noqa: E402
 from app.views import VIEW_NAMES  # noqa: E402
 
 _STATE = {}
@@ -30,7 +31,9 @@ def _app():
     if "app" not in _STATE:
         save_dir = Path(tempfile.mkdtemp(prefix="flowviz-fuzz-"))
         state = make_state(save_dir=save_dir, long_poll_max_s=0.05)
-        _STATE.update(state=state, app=create_app(state), save_dir=save_dir)
+        # schemathesis calls the ASGI app as host "testserver"
+        policy = GuardPolicy.for_bind("127.0.0.1", ("testserver",))
+        _STATE.update(state=state, app=create_app(state, policy=policy), save_dir=save_dir)
     return _STATE["app"]
 
 
@@ -67,7 +70,7 @@ def test_no_request_yields_a_server_error(case):
     )
     content_type = response.headers.get("content-type", [""])
     content_type = content_type[0] if isinstance(content_type, list) else content_type
-    if response.status_code != 304:
+    if response.status_code not in (204, 304):  # 204: OPTIONS
         assert content_type.startswith(("application/json", "image/png")), (
             case.formatted_path,
             content_type,
@@ -125,7 +128,7 @@ BODY_KEYS = st.sampled_from(
 def test_served_sequence_endpoints_never_fail_with_5xx(frame, view, method_url, body):
     from fastapi.testclient import TestClient
 
-    client = TestClient(_app(), raise_server_exceptions=False)
+    client = TestClient(_app(), base_url="http://127.0.0.1", raise_server_exceptions=False)
     quoted = urllib.parse.quote(view, safe="")
     for url in (
         f"/api/sequences/09/frames/{frame}/result",

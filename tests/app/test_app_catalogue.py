@@ -62,7 +62,7 @@ def test_serves_twin_09_by_default(tmp_path):
 
     state = build_state(ServeConfig(seq="09", save_dir=tmp_path))
     try:
-        client = TestClient(create_app(state))
+        client = TestClient(create_app(state), base_url="http://127.0.0.1")
         detail = client.get("/api/sequences/09").json()
         assert detail["source"] == "twin" and detail["frames"] > 100
         r = client.get("/api/sequences/09/frames/1/result").json()

@@ -31,7 +31,11 @@ def twin_state():
 
 @pytest.fixture(scope="module")
 def twin(twin_state):
-    with TestClient(create_app(twin_state, viewer_port=None), raise_server_exceptions=False) as c:
+    with TestClient(
+        create_app(twin_state, viewer_port=None),
+        base_url="http://127.0.0.1",
+        raise_server_exceptions=False,
+    ) as c:
         yield c
 
 
@@ -46,14 +50,16 @@ def model_twin_state(tmp_path_factory):
 @pytest.fixture(scope="module")
 def model_twin(model_twin_state):
     app_ = create_app(model_twin_state, viewer_port=None)
-    with TestClient(app_, raise_server_exceptions=False) as c:
+    with TestClient(app_, base_url="http://127.0.0.1", raise_server_exceptions=False) as c:
         yield c
 
 
 @pytest.fixture(scope="module")
 def images_only():
     s = make_twin_state(with_truth=False)
-    with TestClient(create_app(s, viewer_port=None), raise_server_exceptions=False) as c:
+    with TestClient(
+        create_app(s, viewer_port=None), base_url="http://127.0.0.1", raise_server_exceptions=False
+    ) as c:
         yield c
     s.close()
 

@@ -52,7 +52,7 @@ def test_extraction_panel_colours_the_scan_by_level(viewer, state):
 
     from app.main import create_app
 
-    with TestClient(create_app(state, viewer_port=None)) as client:
+    with TestClient(create_app(state, viewer_port=None), base_url="http://127.0.0.1") as client:
         levels = client.post("/api/extract", json=body).json()["levels"]
     assert f"`{levels[0]['colour']}`" in gui.extract_info.content
 
