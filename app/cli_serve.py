@@ -40,6 +40,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="127.0.0.1",
         help="interface to bind (default 127.0.0.1: this machine only)",
     )
+    p.add_argument(
+        "--allow-host",
+        action="append",
+        default=[],
+        metavar="HOST",
+        help="another name the Host header may carry (repeatable); the bound address, "
+        "localhost, 127.0.0.1 and ::1 always are",
+    )
     p.add_argument("--port", type=_port, default=8000, help="REST API and dashboard port")
     p.add_argument("--viser-port", type=_port, default=8080, help="3D viewer port")
     p.add_argument(
@@ -79,6 +87,9 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    from app.config import LOOPBACK_HOSTS
+    from app.security import new_token
+
     config = ServeConfig(
         seq=seq,
         data_root=args.data,
@@ -88,11 +99,13 @@ def run(args: argparse.Namespace) -> int:
         port=args.port,
         viser_port=args.viser_port,
         precision=args.precision,
+        allow_hosts=tuple(args.allow_host),
+        token=None if args.host in LOOPBACK_HOSTS else new_token(),
     )
     if not config.is_loopback:
         print(
-            f"flowviz serve: WARNING: binding {config.host}: the API (finetuning, saving checkpoints) is open to "
-            "every machine that can reach this one; there is no authentication",
+            f"flowviz serve: binding {config.host}: every request needs the token in the "
+            "dashboard URL below (open it once; the page keeps it in a cookie)",
             file=sys.stderr,
         )
     print(f"flowviz serve: loading sequence {seq} and the model ...", file=sys.stderr)

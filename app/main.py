@@ -5,6 +5,7 @@ from __future__ import annotations
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
+from app.config import ServeConfig
 from app.errors import install_error_handlers
 from app.routers import (
     camera,
@@ -37,6 +38,7 @@ def create_app(
         description="Self-supervised scene flow on lidar grid maps and camera images: views, "
         "results, loss weights, finetuning.",
     )
+    policy = policy or guard_policy(state.config)
     app.state.flowviz = state
     app.state.viewer_port = viewer_port
     for r in (
@@ -56,8 +58,11 @@ def create_app(
         app.include_router(r.router)
     install_error_handlers(app)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
-    cfg = state.config
-    if policy is None:
-        policy = GuardPolicy.for_bind(cfg.host, cfg.allow_hosts, cfg.token)
     app.add_middleware(RequestGuard, policy=policy)
     return app
+
+
+def guard_policy(config: ServeConfig) -> GuardPolicy:
+    """The request guard a ``flowviz serve`` config asks for: its host, ``--allow-host``s
+    and token."""
+    return GuardPolicy.for_bind(config.host, config.allow_hosts, config.token)

@@ -142,6 +142,24 @@ class RequestGuard:
         return await self.app(scope, receive, send)
 
 
+def handshake_refusal(policy: GuardPolicy, headers: dict[str, str], query: str) -> str | None:
+    """Why a websocket handshake (the viser viewer's) is refused, or None: the Host, the
+    token (query, bearer or cookie) and the Origin, as for the API's writes."""
+    host = headers.get("host")
+    if not policy.host_allowed(host):
+        return f"host {str(host)[:80]!r} is not allowed"
+    if policy.token is not None:
+        given, _ = _token_of({"query_string": query.encode("latin-1")}, headers)
+        if given is None or not secrets.compare_digest(given, policy.token):
+            return "no token or a wrong token"
+    origin = headers.get("origin")
+    if origin is not None:
+        parts = urlsplit(origin) if origin != "null" else None
+        if parts is None or parts.netloc.lower() != str(host).lower():
+            return f"cross-origin websocket refused: Origin {origin[:80]!r}"
+    return None
+
+
 def _headers(scope) -> dict[str, str]:
     out: dict[str, str] = {}
     for k, v in scope.get("headers", ()):

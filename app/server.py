@@ -15,8 +15,9 @@ import time
 import uvicorn
 import viser
 
+from app import viser_guard
 from app.config import ServeConfig
-from app.main import create_app
+from app.main import create_app, guard_policy
 from app.state import AppState
 from app.viewer.viewer import Viewer
 
@@ -28,10 +29,22 @@ class AppServer:
     def __init__(self, state: AppState, config: ServeConfig):
         self.state = state
         self.config = config
-        self.viser = viser.ViserServer(host=config.host, port=config.viser_port, verbose=False)
+        # The viewer's websocket is checked like the API (Host, Origin, token) when viser's
+        # handshake can be reached (app.viser_guard); otherwise it is bound to loopback.
+        self.viser_guarded = viser_guard.supported()
+        viser_host = config.host if self.viser_guarded else "127.0.0.1"
+        self.viser = viser.ViserServer(host=viser_host, port=config.viser_port, verbose=False)
         self.viewer_port = self.viser.get_port()
+        if self.viser_guarded:
+            viser_guard.install(self.viser, guard_policy(config), self.viewer_port)
+        elif not config.is_loopback:
+            log.warning(
+                "viser %s: its websocket handshake cannot be checked; the 3D viewer is bound "
+                "to 127.0.0.1 only",
+                viser.__version__,
+            )
         self.viewer = Viewer(state, self.viser)
-        self.app = create_app(state, viewer_port=self.viewer_port)
+        self.app = create_app(state, viewer_port=self.viewer_port, policy=guard_policy(config))
         self.uvicorn = uvicorn.Server(
             uvicorn.Config(
                 self.app,
@@ -47,8 +60,14 @@ class AppServer:
 
     @property
     def urls(self) -> tuple[str, str]:
+        """The dashboard's and the viewer's URL (with ``?token=`` when one is required)."""
         host = f"[{self.config.host}]" if ":" in self.config.host else self.config.host
-        return f"http://{host}:{self.config.port}/", f"http://{host}:{self.viewer_port}/"
+        query = "" if self.config.token is None else f"?token={self.config.token}"
+        viewer_host = host if self.viser_guarded else "127.0.0.1"
+        return (
+            f"http://{host}:{self.config.port}/{query}",
+            f"http://{viewer_host}:{self.viewer_port}/{query}",
+        )
 
     def start(self, *, timeout_s: float = 30.0) -> None:
         """uvicorn in a thread; returns once it accepts connections."""

@@ -188,7 +188,7 @@ def test_cli_refuses_bad_ids_and_port_clashes(capsys):
     assert cli_serve.run(p.parse_args(["--port", "8000", "--viser-port", "8000"])) == 2
 
 
-def test_other_hosts_are_served_only_with_a_warning(monkeypatch, capsys):
+def test_other_hosts_are_served_only_with_a_token(monkeypatch, capsys):
     p = argparse.ArgumentParser()
     cli_serve.add_arguments(p)
     seen = {}
@@ -201,11 +201,15 @@ def test_other_hosts_are_served_only_with_a_warning(monkeypatch, capsys):
 
     monkeypatch.setattr(app.bootstrap, "build_state", fake_build_state)
     with pytest.raises(SystemExit):
-        cli_serve.run(p.parse_args(["--host", "0.0.0.0"]))
-    assert "WARNING" in capsys.readouterr().err and seen["config"].host == "0.0.0.0"
+        cli_serve.run(p.parse_args(["--host", "0.0.0.0", "--allow-host", "box.lan"]))
+    assert "token" in capsys.readouterr().err and seen["config"].host == "0.0.0.0"
+    token = seen["config"].token
+    assert token and len(token) >= 24 and token not in repr(seen["config"])
+    assert seen["config"].allow_hosts == ("box.lan",)
     with pytest.raises(SystemExit):
         cli_serve.run(p.parse_args([]))
-    assert "WARNING" not in capsys.readouterr().err and seen["config"].is_loopback
+    assert "token" not in capsys.readouterr().err and seen["config"].is_loopback
+    assert seen["config"].token is None
 
 
 def test_bench_reports_switch_times_and_a_profile(monkeypatch):
@@ -299,3 +303,22 @@ def _swallow(fn) -> None:
         fn()
     except httpx.HTTPError:
         pass
+
+
+def test_a_token_server_prints_it_in_both_urls_and_requires_it(state):
+    config = dataclasses.replace(
+        state.config, port=free_port(), viser_port=free_port(), token="tok-123"
+    )
+    server = AppServer(state, config)
+    server.start()
+    try:
+        page, viewer = server.urls
+        assert page.endswith("/?token=tok-123") and viewer.endswith("/?token=tok-123")
+        base = page.split("?")[0]
+        assert httpx.get(base + "api/health", timeout=10).status_code == 401
+        with httpx.Client(timeout=10) as c:
+            assert c.get(page).status_code == 200  # sets the cookie
+            assert c.get(base + "api/health").status_code == 200
+        assert server.viser_guarded
+    finally:
+        server.stop()
