@@ -22,6 +22,7 @@ from app.jobs import JobConflict
 from app.model_store import BadSaveName, SaveFailed, SaveRefused
 from app.state import FrameOutOfRange, NoPair
 from app.views import ViewUnavailable
+from app.work import UnknownWork, WorkBusy
 from flowcore.errors import FlowvizError
 
 log = logging.getLogger("flowviz.app")
@@ -32,6 +33,8 @@ STATUS: tuple[tuple[type[BaseException], int], ...] = (
     (FrameOutOfRange, 404),
     (ViewUnavailable, 404),
     (NoCamera, 404),
+    (UnknownWork, 404),
+    (WorkBusy, 503),  # the long-work queue is full: try again later
     (NoPair, 409),
     (JobConflict, 409),
     (BadSaveName, 422),

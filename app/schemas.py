@@ -160,6 +160,21 @@ class TrackOut(BaseModel):
     yaw_rad: list[float | None]
 
 
+class WorkOut(BaseModel):
+    """A long job (app.work): a trajectory's pairs or an extraction."""
+
+    id: str
+    kind: str
+    seq: str
+    state: Literal["queued", "running", "done", "failed", "cancelled"]
+    progress: float
+    done: int
+    total: int
+    target: int | None
+    reason: str | None
+    error: str | None
+
+
 class TrajectoryOut(BaseModel):
     seq: str
     frames: int
@@ -169,6 +184,7 @@ class TrajectoryOut(BaseModel):
     reference_note: str | None
     computed_now: int
     complete: bool
+    job: WorkOut | None = None
 
 
 # -- loss weights, finetune, model ------------------------------------------------------------

@@ -40,6 +40,7 @@ from app.prefetch import Prefetcher
 from app.results import CachedPair, ResultKey
 from app.trajectory import Track, estimated_track, first_missing, reference_track
 from app.views import render_view
+from app.work import LEASE_S, WorkJob, WorkQueue
 from flowcore.camera.network import CameraNetwork
 from flowcore.errors import FlowvizError
 from flowcore.frame import Frame, Sequence
@@ -135,6 +136,7 @@ class AppState:
         self._motions: dict[tuple[str, int, LossConfig], dict[int, np.ndarray]] = {}
         self._reference: dict[str, tuple[np.ndarray | None, str | None]] = {}
         self.jobs = JobRegistry()
+        self.work = WorkQueue()  # long work: trajectory pairs, extractions (app.work)
         self._listeners: list[Callable[[StateEvent], None]] = []
         self._compute_gate = threading.Lock()
         self.last_compute_ms: dict[str, float] = {}
@@ -488,6 +490,49 @@ class AppState:
         ref = None if poses is None else reference_track(poses)
         return TrajectoryView(seq, n, est, ref, note, computed, len(est.frames) == n)
 
+    def trajectory_job(self, seq: str, compute_to: int) -> WorkJob | None:
+        """Queue (or renew) the job that computes the missing pairs up to ``compute_to`` with
+        the current model and weights; None when none is missing. One job per sequence,
+        model version and weights: a second client asking joins (and renews) it."""
+        self.check_frame(seq, compute_to)
+        with self.lock:
+            key = (seq, self._model_version, self._loss_config)
+            motions = self._motions.get(key, {})
+            missing = sum(1 for i in range(1, compute_to + 1) if i not in motions)
+        existing = self.work.find("trajectory", key)
+        if existing is not None:
+            target = max(existing.target or 0, compute_to)
+            with self.lock:
+                motions = self._motions.get(key, {})
+                left = sum(1 for i in range(1, target + 1) if i not in motions)
+            return self.work.renew(existing.id, target=target, total=max(existing.done + left, 1))
+        if missing == 0:
+            return None
+
+        def step(job: WorkJob) -> bool:
+            with self.lock:
+                if (seq, self._model_version, self._loss_config) != key:
+                    job.reason = "the model or the loss weights changed; ask again"
+                    return True
+                known = dict(self._motions.get(key, {}))
+            i = first_missing(known, job.target + 1)
+            if i is None:
+                return True
+            self.pair(seq, i)
+            job.done += 1
+            return first_missing({**known, i: None}, job.target + 1) is None
+
+        return self.work.submit(
+            "trajectory",
+            seq,
+            step,
+            key=key,
+            target=compute_to,
+            total=missing,
+            lease_s=LEASE_S,
+            prefix="tr",
+        )
+
     # -- finetune --------------------------------------------------------------------------------
     def start_finetune(
         self,
@@ -528,6 +573,7 @@ class AppState:
     # -- life cycle ------------------------------------------------------------------------------
     def close(self) -> None:
         self._closed.set()
+        self.work.close()
         self.player.stop()
         self.prefetcher.stop()
 

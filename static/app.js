@@ -228,10 +228,14 @@ async function computeTrajectory() {
   const target = Math.max(ui.frame, 1);
   $("traj-compute").disabled = true;
   try {
-    for (let k = 0; k < 200; k++) {
-      const t = await api("GET", `/api/sequences/${ui.seq}/trajectory?compute_to=${target}`);
+    // The server computes the pairs as a job (one at a time, queued); asking again keeps
+    // the job alive and reports its progress; it stops by itself when nobody asks.
+    for (let k = 0; k < 3600; k++) {
+      const t = await api("GET", `/api/sequences/${ui.seq}/trajectory?compute_to=${target}&wait=1`);
       await drawTrajectory();
-      if (t.computed_now === 0) break;
+      const job = t.job;
+      if (!job || ["done", "failed", "cancelled"].includes(job.state)) break;
+      $("traj-status").textContent += ` · computing ${job.done}/${job.total}`;
     }
   } catch (e) { showError(e); }
   $("traj-compute").disabled = false;

@@ -56,6 +56,7 @@ router = APIRouter(tags=["extract"])
 ERRORS = {
     404: {"model": ErrorOut, "description": "unknown sequence or frame; camera: no images"},
     409: {"model": ErrorOut, "description": "frame 0 has no pair"},
+    503: {"model": ErrorOut, "description": "the long-work queue is full (app.work)"},
     422: {
         "model": ErrorOut,
         "description": "bad body; gt flow off the twin; camera with model flow and no camera "
@@ -144,7 +145,11 @@ def extract(body: ExtractRequest, state: StateDep) -> ExtractOut | CameraExtract
     common = {"seq": seq, "frame": frame, "pair": (frame - 1, frame), "depth": body.depth}
     if body.modality == "camera":
         flow = _camera_flow(state, body.flow)
-        views = camera_extraction(state, seq, frame, flow=flow, depth=body.depth)
+        views = state.work.run(
+            "extract",
+            seq,
+            lambda: camera_extraction(state, seq, frame, flow=flow, depth=body.depth),
+        )
         return CameraExtractOut(
             **common,
             modality="camera",
@@ -154,7 +159,11 @@ def extract(body: ExtractRequest, state: StateDep) -> ExtractOut | CameraExtract
             **views.record,
         )
     flow = body.flow or "model"
-    views = extraction_views(state, seq, frame, flow=flow, depth=body.depth, cells=body.cells)
+    views = state.work.run(
+        "extract",
+        seq,
+        lambda: extraction_views(state, seq, frame, flow=flow, depth=body.depth, cells=body.cells),
+    )
     return ExtractOut(
         **common,
         modality="grid",
@@ -184,8 +193,20 @@ def extract_mask_png(
 ) -> Response:
     if modality == "camera":
         f = _camera_flow(state, flow)
-        png = camera_extraction(state, frame.seq, frame.index, flow=f, depth=depth).png
+        png = state.work.run(
+            "extract",
+            frame.seq,
+            lambda: camera_extraction(state, frame.seq, frame.index, flow=f, depth=depth).png,
+        )
     else:
         f = flow or "model"
-        png = extraction_views(state, frame.seq, frame.index, flow=f, depth=depth, cells=cells).png
+        png = state.work.run(
+            "extract",
+            frame.seq,
+            lambda: (
+                extraction_views(
+                    state, frame.seq, frame.index, flow=f, depth=depth, cells=cells
+                ).png
+            ),
+        )
     return Response(png, media_type="image/png", headers={"Cache-Control": "no-cache"})

@@ -14,8 +14,12 @@ def test_trajectory_estimated_grows_as_pairs_are_computed(client):
     assert len(t["reference"]["positions"]) == N_FRAMES
     client.get("/api/sequences/09/frames/1/result")
     assert client.get("/api/sequences/09/trajectory").json()["estimated"]["frames"] == [0, 1]
-    t = client.get(f"/api/sequences/09/trajectory?compute_to={N_FRAMES - 1}").json()
+    t = client.get(f"/api/sequences/09/trajectory?compute_to={N_FRAMES - 1}&wait=30").json()
+    assert t["job"]["state"] == "done" and t["job"]["done"] == t["computed_now"] == N_FRAMES - 2
     assert t["complete"] and len(t["estimated"]["positions"]) == N_FRAMES
+    assert (
+        client.get(f"/api/sequences/09/trajectory?compute_to={N_FRAMES - 1}").json()["job"] is None
+    )
     assert client.get("/api/sequences/09/trajectory?compute_to=999").status_code == 404
     assert client.get("/api/sequences/09/trajectory?compute_to=-1").status_code == 422
 
