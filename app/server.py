@@ -60,13 +60,17 @@ class AppServer:
 
     @property
     def urls(self) -> tuple[str, str]:
-        """The dashboard's and the viewer's URL (with ``?token=`` when one is required)."""
+        """The dashboard's URL (with ``?token=`` when one is required) and the viewer's.
+
+        The viser client drops the page's query when it opens its websocket, so the viewer
+        gets the token from the cookie the dashboard sets (cookies are per host, not per
+        port): open the dashboard URL first."""
         host = f"[{self.config.host}]" if ":" in self.config.host else self.config.host
         query = "" if self.config.token is None else f"?token={self.config.token}"
         viewer_host = host if self.viser_guarded else "127.0.0.1"
         return (
             f"http://{host}:{self.config.port}/{query}",
-            f"http://{viewer_host}:{self.viewer_port}/{query}",
+            f"http://{viewer_host}:{self.viewer_port}/",
         )
 
     def start(self, *, timeout_s: float = 30.0) -> None:
@@ -101,6 +105,11 @@ def serve(state: AppState, config: ServeConfig) -> int:
     page, viewer = server.urls
     print(f"flowviz: dashboard   {page}", file=sys.stderr)
     print(f"flowviz: 3D viewer   {viewer}", file=sys.stderr)
+    if config.token is not None:
+        print(
+            "flowviz: open the dashboard URL first: it keeps the token for the viewer too",
+            file=sys.stderr,
+        )
     print("flowviz: press Ctrl-C to stop", file=sys.stderr)
     try:
         server.run_foreground()

@@ -313,7 +313,7 @@ def test_a_token_server_prints_it_in_both_urls_and_requires_it(state):
     server.start()
     try:
         page, viewer = server.urls
-        assert page.endswith("/?token=tok-123") and viewer.endswith("/?token=tok-123")
+        assert page.endswith("/?token=tok-123") and viewer.endswith(f":{server.viewer_port}/")
         base = page.split("?")[0]
         assert httpx.get(base + "api/health", timeout=10).status_code == 401
         with httpx.Client(timeout=10) as c:
