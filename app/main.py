@@ -5,6 +5,7 @@ from __future__ import annotations
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
+from app.config import ServeConfig
 from app.errors import install_error_handlers
 from app.routers import (
     camera,
@@ -21,17 +22,23 @@ from app.routers import (
     trajectory,
 )
 from app.routers.page import STATIC_DIR
+from app.security import GuardPolicy, RequestGuard
 from app.state import AppState
 from flowcore import __version__
 
 
-def create_app(state: AppState, *, viewer_port: int | None = None) -> FastAPI:
+def create_app(
+    state: AppState, *, viewer_port: int | None = None, policy: GuardPolicy | None = None
+) -> FastAPI:
+    """The app; ``policy`` (default: from ``state.config``: its host, ``allow_hosts`` and
+    token) is the request guard of :mod:`app.security`."""
     app = FastAPI(
         title="flowviz",
         version=__version__,
         description="Self-supervised scene flow on lidar grid maps and camera images: views, "
         "results, loss weights, finetuning.",
     )
+    policy = policy or guard_policy(state.config)
     app.state.flowviz = state
     app.state.viewer_port = viewer_port
     for r in (
@@ -51,4 +58,11 @@ def create_app(state: AppState, *, viewer_port: int | None = None) -> FastAPI:
         app.include_router(r.router)
     install_error_handlers(app)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    app.add_middleware(RequestGuard, policy=policy)
     return app
+
+
+def guard_policy(config: ServeConfig) -> GuardPolicy:
+    """The request guard a ``flowviz serve`` config asks for: its host, ``--allow-host``s
+    and token."""
+    return GuardPolicy.for_bind(config.host, config.allow_hosts, config.token)
