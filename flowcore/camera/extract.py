@@ -69,6 +69,20 @@ class CameraExtractConfig:
         max_points: correspondences per five-point fit (random subsample with ``seed``).
         refine: least-squares refinement of each five-point fit.
         seed: seed of the subsamples and of RANSAC.
+        threshold_mode: "fixed" (``inlier_threshold_px``) or "mad": the threshold of
+            every level is ``mad_k`` robust sigmas of level 0's epipolar errors (sigma =
+            1.4826 x their median: the MAD of a distance whose signed value is centred
+            on 0), clipped to [``inlier_threshold_px``, ``threshold_ceil_px``]; level 0's
+            mask is then the paper's reference mask m_ref = 1 - tanh((e / tau)^2) > 1/2
+            with tau = threshold / 0.741 (the soft threshold's half-point at the
+            adaptive threshold), e the epipolar error under ``reference`` (issue 20).
+        mad_k: that multiple of sigma.
+        threshold_ceil_px: the largest adaptive threshold.
+        reference: the fundamental matrix of level 0's reference mask: "five_point"
+            (the calibrated ego fit's) or "eight_point" (the paper's: RANSAC + 8-point
+            refits, :func:`flowcore.camera.fundamental.fit_fundamental`).
+        coherence: spatial coherence of the levels k >= 1
+            (:func:`flowcore.extract.adaptive.coherent_mask`).
     """
 
     inlier_threshold_px: float = 0.5
@@ -78,8 +92,26 @@ class CameraExtractConfig:
     max_points: int = 4000
     refine: bool = True
     seed: int = 0
+    threshold_mode: str = "fixed"
+    mad_k: float = 3.0
+    threshold_ceil_px: float = 3.0
+    reference: str = "five_point"
+    coherence: bool = False
 
     def __post_init__(self) -> None:
+        if self.threshold_mode not in ("fixed", "mad"):
+            raise ValueError(
+                f"threshold_mode must be 'fixed' or 'mad', got {self.threshold_mode!r}"
+            )
+        if self.reference not in ("five_point", "eight_point"):
+            raise ValueError(
+                f"reference must be 'five_point' or 'eight_point', got {self.reference!r}"
+            )
+        if not self.mad_k > 0 or not self.threshold_ceil_px >= self.inlier_threshold_px:
+            raise ValueError(
+                f"need mad_k > 0 and threshold_ceil_px >= inlier_threshold_px, got "
+                f"{self.mad_k}, {self.threshold_ceil_px}"
+            )
         for name in ("inlier_threshold_px", "ransac_threshold_px"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
@@ -90,6 +122,12 @@ class CameraExtractConfig:
                 f"need merge_gap_px >= 0 and max_points >= 8, got {self.merge_gap_px}, "
                 f"{self.max_points}"
             )
+
+
+ADAPTIVE_CAMERA = CameraExtractConfig(threshold_mode="mad", inlier_threshold_px=0.1, coherence=True)
+"""The adaptive camera extraction for every flow (issue 20, docs/extract.md): the
+threshold from level 0's own epipolar-error spread (floor 0.1 px, the ground truth's
+fixed one), the reference mask, spatial coherence."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,6 +186,8 @@ class CameraExtraction(LevelSequence):
         shape: (H, W) of the image.
         weighted: (H, W) bool, the weighted pixels.
         config: the settings used.
+        threshold_px: the inlier threshold used (fixed, or adaptive).
+        sigma_px: the robust sigma of level 0's epipolar errors (None when fixed).
     """
 
     levels: tuple[CameraExtractionLevel, ...]
@@ -158,6 +198,8 @@ class CameraExtraction(LevelSequence):
     shape: tuple[int, int]
     weighted: np.ndarray
     config: CameraExtractConfig = field(default_factory=CameraExtractConfig)
+    threshold_px: float | None = None
+    sigma_px: float | None = None
 
 
 def _fit(
@@ -251,8 +293,12 @@ def extract_camera_motions(
         raise DegenerateInputError(
             f"camera extraction: no motion fits the {n_weighted} weighted pixel(s)"
         )
-    levels = [_level(0, ego, ego.inliers, flow, n_weighted)]
-    pool = weighted & ~ego.inliers
+    sigma = None
+    ego_mask = ego.inliers
+    if config.threshold_mode == "mad":
+        ego, ego_mask, config, sigma = _adaptive_ego(flow, K, weighted, ego, config)
+    levels = [_level(0, ego, ego_mask, flow, n_weighted)]
+    pool = weighted & ~ego_mask
     stop_reason = None
     while len(levels) < depth:
         n_pool = int(pool.sum())
@@ -281,7 +327,46 @@ def extract_camera_motions(
         shape=(int(shape[0]), int(shape[1])),
         weighted=weighted,
         config=config,
+        threshold_px=config.inlier_threshold_px,
+        sigma_px=sigma,
     )
+
+
+def _adaptive_ego(flow, K, weighted, ego: EssentialFit, config: CameraExtractConfig):
+    """Level 0 with the threshold from its own residual spread (``threshold_mode="mad"``):
+    (fit, mask, the config with the adaptive threshold, sigma)."""
+    from dataclasses import replace
+
+    from flowcore.camera.fundamental import fit_fundamental, reference_mask
+    from flowcore.extract.adaptive import adaptive_threshold
+
+    for _ in range(2):
+        err = dense_epipolar_error(flow, ego.F)[weighted]
+        sigma = float(1.4826 * np.median(err[np.isfinite(err)]))
+        thr = adaptive_threshold(
+            sigma, k=config.mad_k, floor=config.inlier_threshold_px, ceil=config.threshold_ceil_px
+        )
+        refit = _fit(flow, K, weighted, replace(config, inlier_threshold_px=thr))
+        if refit is None:
+            break
+        ego = refit
+    adapted = replace(config, inlier_threshold_px=thr, threshold_mode="fixed")
+    F = ego.F
+    if config.reference == "eight_point":
+        try:
+            F = fit_fundamental(
+                flow,
+                weighted,
+                ransac_threshold_px=thr,
+                max_points=config.max_points,
+                seed=config.seed,
+            ).F
+        except DegenerateInputError:
+            F = ego.F
+    e = np.nan_to_num(dense_epipolar_error(flow, F), nan=np.inf)
+    # the paper's soft reference mask, its half-point (0.741 tau) at the threshold
+    mask = weighted & (reference_mask(e, scale_px=thr / 0.7408) > 0.5)
+    return ego, mask, replace(adapted, threshold_mode="mad"), sigma
 
 
 def _next_level(index: int, pool: np.ndarray, flow, K, config: CameraExtractConfig):
@@ -303,5 +388,15 @@ def _next_level(index: int, pool: np.ndarray, flow, K, config: CameraExtractConf
         if fit is None or fit.inliers.sum() < config.min_pixels:
             pool &= ~member
             continue
-        return _level(index, fit, fit.inliers & member, flow, int(sizes[lab]))
+        mask = fit.inliers & member
+        if config.coherence:
+            from flowcore.extract.adaptive import coherent_mask
+
+            mask = coherent_mask(
+                mask, member, min_cells=config.min_pixels, merge_gap=config.merge_gap_px
+            )
+            if mask.sum() < config.min_pixels:
+                pool &= ~member
+                continue
+        return _level(index, fit, mask, flow, int(sizes[lab]))
     return None

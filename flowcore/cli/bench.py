@@ -1,5 +1,9 @@
-"""``flowviz bench grid|model|app|sim|load --json``: medians with a side-by-side reference
-and ratio; ``load`` is the server under load (``app.bench_load``).
+"""``flowviz bench grid|model|app|sim|load|extract --json``: medians with a side-by-side
+reference and ratio; ``load`` is the server under load (``app.bench_load``); ``extract``
+is the recursive extraction's mover recall and precision over a sequence
+(``flowviz bench extract --seq 09 --frames A:B:STEP --modality grid|camera --flow SRC``,
+flowcore.bench.extract; ``--flow`` repeatable or comma-separated, default every source
+of the modality, gt being the upper bound).
 
 Each benchmark is a module ``flowcore.bench.<name>`` (``app.bench`` for the app) with
 ``run(*, repeats: int) -> dict``; ``load`` takes ``--clients`` and ``--requests`` instead
@@ -20,7 +24,11 @@ BENCHES = {
     "sim": "flowcore.bench.sim",
     "app": "app.bench",
     "load": "app.bench_load",
+    "extract": "flowcore.bench.extract",
 }
+# flow sources of ``bench extract``; "teacher" (DESIGN.md) is not offered: no teacher flow
+# source exists in flowcore yet (docs/extract.md)
+EXTRACT_FLOWS = ("gt", "dis", "farneback", "model")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -33,11 +41,37 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--requests", type=int, default=None, help="load: REST requests (default 200)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    g = p.add_argument_group("extract")
+    g.add_argument("--seq", default=None, help="extract: sequence id (twin NN when no --data)")
+    g.add_argument("--data", default=None, help="extract: KITTI root (needs ground truth)")
+    g.add_argument(
+        "--frames", default=None, help="extract: A:B:STEP, B included (frame I = pair (I-1, I))"
+    )
+    g.add_argument("--modality", choices=("grid", "camera"), default="grid")
+    g.add_argument(
+        "--flow",
+        action="append",
+        default=None,
+        help=f"extract: flow source(s) of {', '.join(EXTRACT_FLOWS)} (repeatable or "
+        "comma-separated; default all)",
+    )
+    g.add_argument("--depth", type=int, default=6, help="extract: levels incl. ego (default 6)")
+    g.add_argument(
+        "--min-gt",
+        type=int,
+        default=None,
+        help="extract: smallest mover counted (20 cells, 100 px)",
+    )
+    g.add_argument("--mode", choices=("adaptive", "fixed"), default="adaptive")
+    g.add_argument("--scheme", choices=("sequential", "multi"), default="sequential")
+    g.add_argument("--cells", choices=("obstacles", "occupied"), default="obstacles")
 
 
 def run(args: argparse.Namespace) -> int:
     from flowcore.errors import FlowvizError
 
+    if args.name == "extract":
+        return _run_extract(args)
     mod = importlib.import_module(BENCHES[args.name])
     if args.name == "load":
         if args.repeats is not None:
@@ -56,5 +90,40 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(result))
     else:
         print(json.dumps(result, indent=2))
+    sys.stdout.flush()
+    return 0
+
+
+def _run_extract(args: argparse.Namespace) -> int:
+    from flowcore.bench.extract import parse_frames, run_extract_bench
+    from flowcore.errors import FlowvizError
+
+    if args.seq is None or args.frames is None:
+        raise FlowvizError("bench extract needs --seq and --frames A:B:STEP")
+    flows = [f for item in (args.flow or [",".join(EXTRACT_FLOWS)]) for f in item.split(",") if f]
+    for f in flows:
+        if f not in EXTRACT_FLOWS:
+            raise FlowvizError(f"--flow {f!r}: choose {', '.join(EXTRACT_FLOWS)}")
+    result = run_extract_bench(
+        args.seq,
+        parse_frames(args.frames),
+        modality=args.modality,
+        sources=list(dict.fromkeys(flows)),
+        data=args.data,
+        depth=args.depth,
+        mode=args.mode,
+        scheme=args.scheme,
+        min_gt=args.min_gt,
+        cells=args.cells,
+    )
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for src, row in result["rows"].items():
+            print(
+                f"{src}: recall@0.5 {row['recall_at_0.5']}, precision@0.5 "
+                f"{row['precision_at_0.5']}, ego IoU {row['ego_iou_mean']}, "
+                f"{row['ms_per_frame']:.0f} ms/frame"
+            )
     sys.stdout.flush()
     return 0

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 ThresholdUnit = Literal["cells", "metres"]
+ThresholdMode = Literal["fixed", "mad"]
+Scheme = Literal["sequential", "multi"]
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,23 @@ class ExtractConfig:
     assign_blends: a level k >= 1 also takes the cells of its component whose flow is a
         blend of its motion and an earlier level's, nearer to its own (cells holding
         points of the object and of the ground; flowcore.extract.recursive).
+    threshold_mode: "fixed" (``inlier_threshold`` everywhere) or "mad": the threshold of
+        every level is ``mad_k`` robust standard deviations (1.4826 MAD) of level 0's
+        residual vectors, clipped to [``inlier_threshold``, ``threshold_ceil``]
+        (flowcore.extract.adaptive; issue 20).
+    mad_k: that multiple of the robust sigma.
+    threshold_ceil: the largest adaptive threshold (in ``threshold_unit``).
+    coherence: spatial coherence of the levels k >= 1 (flowcore.extract.adaptive.
+        coherent_mask) and no level whose motion moves its cells by less than the
+        threshold relative to level 0's motion (an ego-like fragment, not a mover).
+    mover_margin: with ``coherence``, a level's motion must move its cells, on average,
+        by more than ``mover_margin`` thresholds away from where level 0's motion puts
+        them: static structures whose estimated flow is merely bad sit just above one
+        threshold, movers several (chosen on twin 08, docs/extract.md).
+    scheme: "sequential" (sequential RANSAC: one connected outlier component after the
+        other, the paper's recursion) or "multi" (a Progressive-X-like multi-model fit
+        of all ego outliers at once: a hypothesis pool, greedy selection by support and
+        a final nearest-motion labelling; flowcore.extract.multimodel).
     """
 
     inlier_threshold: float = 0.5
@@ -61,6 +80,12 @@ class ExtractConfig:
     ransac_samples: int = 64
     seed: int = 0
     assign_blends: bool = True
+    threshold_mode: ThresholdMode = "fixed"
+    mad_k: float = 3.0
+    threshold_ceil: float = 3.0
+    coherence: bool = False
+    mover_margin: float = 2.0
+    scheme: Scheme = "sequential"
 
     def __post_init__(self) -> None:
         if not self.inlier_threshold > 0:
@@ -68,6 +93,19 @@ class ExtractConfig:
         if self.threshold_unit not in ("cells", "metres"):
             raise ValueError(
                 f"threshold_unit must be 'cells' or 'metres', got {self.threshold_unit!r}"
+            )
+        if self.threshold_mode not in ("fixed", "mad"):
+            raise ValueError(
+                f"threshold_mode must be 'fixed' or 'mad', got {self.threshold_mode!r}"
+            )
+        if self.scheme not in ("sequential", "multi"):
+            raise ValueError(f"scheme must be 'sequential' or 'multi', got {self.scheme!r}")
+        if not self.mad_k > 0:
+            raise ValueError(f"mad_k must be > 0, got {self.mad_k}")
+        if not self.threshold_ceil >= self.inlier_threshold:
+            raise ValueError(
+                f"threshold_ceil {self.threshold_ceil} must be >= inlier_threshold "
+                f"{self.inlier_threshold}"
             )
         for name in ("min_cells", "tile_cells_ego", "tile_cells_object"):
             if getattr(self, name) < 3:
@@ -77,5 +115,16 @@ class ExtractConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
     def threshold_m(self, cell_m: float) -> float:
-        """The inlier threshold in metres for a grid of ``cell_m`` cells."""
-        return self.inlier_threshold * (cell_m if self.threshold_unit == "cells" else 1.0)
+        """The (fixed, or the adaptive one's smallest) inlier threshold in metres for a
+        grid of ``cell_m`` cells."""
+        return self.inlier_threshold * self.unit_m(cell_m)
+
+    def unit_m(self, cell_m: float) -> float:
+        """Metres per unit of ``threshold_unit``."""
+        return cell_m if self.threshold_unit == "cells" else 1.0
+
+
+ADAPTIVE = ExtractConfig(threshold_mode="mad", coherence=True)
+"""The adaptive extraction for estimated flows (issue 20, docs/extract.md): MAD
+thresholds, spatial coherence, sequential RANSAC (chosen over "multi" by measurement on
+twin 08)."""

@@ -35,6 +35,7 @@ import numpy as np
 from scipy import ndimage
 
 from flowcore.errors import DegenerateInputError
+from flowcore.extract.adaptive import adaptive_threshold, coherent_mask, robust_sigma
 from flowcore.extract.config import ExtractConfig
 from flowcore.extract.fit import CellSet, residual_m, robust_fit, seed_from_flow
 from flowcore.grid.spec import GridSpec, flow_cells_to_metres
@@ -124,6 +125,10 @@ class Extraction(LevelSequence):
         shape: (H, W) of the grid.
         weighted: (H, W) bool, the cells with a positive weight (those to explain).
         config: the settings used.
+        threshold_cells: the inlier threshold used (cells): the fixed one, or the adaptive
+            one from level 0's residual spread.
+        sigma_cells: the robust sigma (1.4826 MAD) of level 0's residuals (cells); None
+            with a fixed threshold.
     """
 
     levels: tuple[ExtractionLevel, ...]
@@ -134,6 +139,8 @@ class Extraction(LevelSequence):
     shape: tuple[int, int]
     weighted: np.ndarray
     config: ExtractConfig = field(default_factory=ExtractConfig)
+    threshold_cells: float | None = None
+    sigma_cells: float | None = None
 
 
 def _check_inputs(flow_cells: np.ndarray, weights: np.ndarray, spec: GridSpec, depth: int):
@@ -254,6 +261,17 @@ def extract_motions(
         rng=np.random.default_rng(config.seed),
     )
     seed = seed_from_flow(flow, w, spec, reweight_iters=config.reweight_iters)
+    sigma_cells = None
+    if config.threshold_mode == "mad" and seed is not None:
+        # the threshold from the flow's own residual spread: the seed's residuals give a
+        # first sigma, the robust fit at that threshold a better one (adaptive.py)
+        thr_m, sigma_cells = _adaptive(seed, cells, spec, config)
+        fit_opts["threshold_m"] = thr_m
+        first = robust_fit(cells, seeds=[seed], tile_cells=config.tile_cells_ego, **fit_opts)
+        if first is not None and first.inliers.any():
+            thr_m, sigma_cells = _adaptive((first.R, first.t_m), cells, spec, config)
+            fit_opts["threshold_m"] = thr_m
+            seed = (first.R, first.t_m)
     ego = robust_fit(
         cells, seeds=[seed] if seed else [], tile_cells=config.tile_cells_ego, **fit_opts
     )
@@ -265,7 +283,16 @@ def extract_motions(
     pool = np.zeros(shape[0] * shape[1], bool)
     pool[cells.flat[~ego.inliers]] = True
     stop_reason = None
-    while len(levels) < depth:
+    if config.scheme == "multi":
+        from flowcore.extract.multimodel import multi_model_levels
+
+        levels, stop_reason = multi_model_levels(
+            levels, pool, cells, flow, w, spec, config, depth, fit_opts
+        )
+        depth_loop = 0
+    else:
+        depth_loop = depth
+    while len(levels) < depth_loop:
         n_pool = int(pool.sum())
         if n_pool < config.min_cells:
             stop_reason = (
@@ -294,7 +321,56 @@ def extract_motions(
         shape=shape,
         weighted=w > 0,
         config=config,
+        threshold_cells=fit_opts["threshold_m"] / spec.cell_m,
+        sigma_cells=sigma_cells,
     )
+
+
+def _adaptive(motion, cells: CellSet, spec: GridSpec, config: ExtractConfig):
+    """(threshold in metres, sigma in cells) from the residual vectors of ``motion``
+    (R, t) over ``cells`` (flowcore.extract.adaptive)."""
+    R, t = motion
+    e_cells = (cells.p1_m @ R.T + t - cells.p2_m) / spec.cell_m
+    sigma = robust_sigma(e_cells)
+    unit_cells = config.unit_m(spec.cell_m) / spec.cell_m  # cells per threshold unit
+    thr_cells = (
+        adaptive_threshold(
+            sigma / unit_cells,
+            k=config.mad_k,
+            floor=config.inlier_threshold,
+            ceil=config.threshold_ceil,
+        )
+        * unit_cells
+    )
+    return thr_cells * spec.cell_m, sigma
+
+
+def _is_mover(fit, comp: CellSet, members: np.ndarray, ego: ExtractionLevel, thr_m: float) -> bool:
+    """Whether the level's motion moves its member cells, on average, by more than
+    ``thr_m`` (the threshold times ``mover_margin``) away from where the ego motion puts
+    them (else an ego-like fragment of badly estimated static flow)."""
+    p = comp.p1_m[members]
+    d = (p @ fit.R.T + fit.t_m) - (p @ ego.R.T + ego.t_m)
+    return bool(np.linalg.norm(d, axis=1).mean() > thr_m)
+
+
+def coherent_members(
+    members: np.ndarray, comp: CellSet, available: np.ndarray, spec: GridSpec, config
+) -> np.ndarray:
+    """(N,) bool over ``comp``: :func:`coherent_mask` of the member cells, holes filled
+    with ``available`` cells of ``comp`` ((N,) bool)."""
+    n = spec.shape[0] * spec.shape[1]
+    m = np.zeros(n, bool)
+    m[comp.flat[members]] = True
+    cand = np.zeros(n, bool)
+    cand[comp.flat[available]] = True
+    out = coherent_mask(
+        m.reshape(spec.shape),
+        cand.reshape(spec.shape),
+        min_cells=config.min_cells,
+        merge_gap=config.merge_gap_cells,
+    )
+    return out.ravel()[comp.flat]
 
 
 def _next_level(levels, pool, cells: CellSet, flow, w, spec, config: ExtractConfig, fit_opts):
@@ -331,6 +407,13 @@ def _next_level(levels, pool, cells: CellSet, flow, w, spec, config: ExtractConf
         members = fit.inliers
         if config.assign_blends:
             members = members | _blends(fit, comp, levels, fit_opts["threshold_m"])
+        if config.coherence:
+            members = coherent_members(members, comp, np.ones(len(comp), bool), spec, config)
+            if members.sum() < config.min_cells or not _is_mover(
+                fit, comp, members, levels[0], fit_opts["threshold_m"] * config.mover_margin
+            ):
+                pool[member] = False
+                continue
         level = _level(len(levels), fit, comp, spec.shape, len(comp), members)
         return level, comp.flat[members]
     return None
