@@ -216,6 +216,8 @@ def run_extract_bench(
     scheme: str = "sequential",
     min_gt: int | None = None,
     cells: str = "obstacles",
+    extent_m: float = 60.0,
+    cell_m: float = 0.15,
     log=None,
 ) -> dict:
     """The benchmark's JSON (module docstring). ``cells`` is the grid cell selection of
@@ -239,10 +241,16 @@ def run_extract_bench(
     min_gt = (
         min_gt if min_gt is not None else (MIN_GT_CELLS if modality == "grid" else MIN_GT_PIXELS)
     )
+    from flowcore.grid.spec import GridSpec
+
+    try:
+        spec = GridSpec(extent_m=extent_m, cell_m=cell_m)
+    except ValueError as exc:
+        raise FlowvizError(f"--extent/--cell: {exc}") from None
     rows = {}
     for source in sources:
         rows[source] = _bench_source(
-            seq, pairs, source, modality, depth, mode, scheme, min_gt, cells, data, log
+            seq, pairs, source, modality, depth, mode, scheme, min_gt, cells, spec, log
         )
     uses_net = "model" in sources
     out = {
@@ -256,6 +264,7 @@ def run_extract_bench(
         "mode": mode,
         "scheme": scheme,
         "cells": cells if modality == "grid" else None,
+        "grid": {"extent_m": spec.extent_m, "cell_m": spec.cell_m} if modality == "grid" else None,
         "min_gt": min_gt,
         "min_gt_unit": "cells" if modality == "grid" else "pixels",
         "iou_match": IOU_MATCH,
@@ -268,10 +277,7 @@ def run_extract_bench(
     return out
 
 
-def _bench_source(seq, pairs, source, modality, depth, mode, scheme, min_gt, cells, data, log):
-    from flowcore.grid.spec import GridSpec
-
-    spec = GridSpec(extent_m=60.0, cell_m=0.15)
+def _bench_source(seq, pairs, source, modality, depth, mode, scheme, min_gt, cells, spec, log):
     pipeline = network = None
     if source == "model":
         if modality == "grid":

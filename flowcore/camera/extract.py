@@ -82,7 +82,10 @@ class CameraExtractConfig:
             (the calibrated ego fit's) or "eight_point" (the paper's: RANSAC + 8-point
             refits, :func:`flowcore.camera.fundamental.fit_fundamental`).
         coherence: spatial coherence of the levels k >= 1
-            (:func:`flowcore.extract.adaptive.coherent_mask`).
+            (:func:`flowcore.extract.adaptive.coherent_mask`), and no level whose pixels'
+            mean epipolar error under level 0's motion is at most ``mover_margin``
+            thresholds (static pixels with a merely bad flow, not a mover).
+        mover_margin: that multiple.
     """
 
     inlier_threshold_px: float = 0.5
@@ -97,6 +100,7 @@ class CameraExtractConfig:
     threshold_ceil_px: float = 3.0
     reference: str = "five_point"
     coherence: bool = False
+    mover_margin: float = 3.0
 
     def __post_init__(self) -> None:
         if self.threshold_mode not in ("fixed", "mad"):
@@ -308,7 +312,7 @@ def extract_camera_motions(
                 f"remain, fewer than min_pixels={config.min_pixels}"
             )
             break
-        found = _next_level(len(levels), pool, flow, K, config)
+        found = _next_level(len(levels), pool, flow, K, config, levels[0])
         if found is None:
             stop_reason = (
                 f"stopped after {len(levels)} of {depth} levels: no connected set of the "
@@ -369,7 +373,7 @@ def _adaptive_ego(flow, K, weighted, ego: EssentialFit, config: CameraExtractCon
     return ego, mask, replace(adapted, threshold_mode="mad"), sigma
 
 
-def _next_level(index: int, pool: np.ndarray, flow, K, config: CameraExtractConfig):
+def _next_level(index: int, pool: np.ndarray, flow, K, config: CameraExtractConfig, ego=None):
     """The next level from the largest usable component of ``pool``, or None; components
     that yield no level are removed from ``pool`` (in place)."""
     labels, n = _components(pool, config.merge_gap_px)
@@ -395,7 +399,11 @@ def _next_level(index: int, pool: np.ndarray, flow, K, config: CameraExtractConf
             mask = coherent_mask(
                 mask, member, min_cells=config.min_pixels, merge_gap=config.merge_gap_px
             )
-            if mask.sum() < config.min_pixels:
+            if mask.sum() < config.min_pixels or (
+                ego is not None
+                and np.nanmean(dense_epipolar_error(flow, ego.F)[mask])
+                <= config.mover_margin * config.inlier_threshold_px
+            ):
                 pool &= ~member
                 continue
         return _level(index, fit, mask, flow, int(sizes[lab]))

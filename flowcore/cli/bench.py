@@ -65,6 +65,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--mode", choices=("adaptive", "fixed"), default="adaptive")
     g.add_argument("--scheme", choices=("sequential", "multi"), default="sequential")
     g.add_argument("--cells", choices=("obstacles", "occupied"), default="obstacles")
+    g.add_argument("--extent", type=float, default=60.0, help="extract: grid side m (60)")
+    g.add_argument("--cell", type=float, default=0.15, help="extract: cell size m (0.15)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -115,6 +117,8 @@ def _run_extract(args: argparse.Namespace) -> int:
         scheme=args.scheme,
         min_gt=args.min_gt,
         cells=args.cells,
+        extent_m=args.extent,
+        cell_m=args.cell,
     )
     if args.json:
         print(json.dumps(result))

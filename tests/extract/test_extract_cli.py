@@ -111,3 +111,33 @@ def test_bad_arguments_exit_2_with_one_line(capsys, tmp_path, extra, message):
 def test_unknown_twin_is_exit_2(capsys, tmp_path):
     rc, _, err = _run(capsys, "--seq", "77", "--frame", "1", "--out", str(tmp_path))
     assert rc == 2 and "77" in err
+
+
+def test_bench_extract_json_on_two_frames(twin09, capsys):
+    """``flowviz bench extract --json`` (issue 20): one JSON object with recall and
+    precision per flow source, the ground truth as the upper bound, the environment."""
+    args = ["bench", "extract", "--seq", "09", "--frames", "160:168:8", "--modality", "grid"]
+    args += ["--flow", "gt,dis", "--depth", "3", "--json", *GRID_ARGS]
+    rc = main(args)
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    res = json.loads(out.out)
+    assert res["frames"] == [160, 168] and res["n_pairs"] == 2
+    assert set(res["recall_at_0.5"]) == {"gt", "dis"} and res["upper_bound"] == "gt"
+    for key in ("cpu_capability", "bf16", "runtime", "precision", "threads", "torch_version"):
+        assert key in res
+    gt = res["rows"]["gt"]
+    # frame 168 holds the two oncoming cars that the ground-truth flow extracts
+    assert gt["n_gt_movers"] >= 2 and gt["recall_at_0.5"] >= 0.5
+    assert res["recall_at_0.5"]["gt"] == gt["recall_at_0.5"]
+    assert 0.0 <= res["recall_at_0.5"]["dis"] <= 1.0
+    assert gt["ego_iou_mean"] > 0.9 and gt["ms_per_frame"] > 0
+    assert [f["frame"] for f in gt["per_frame"]] == [160, 168]
+
+
+def test_bench_extract_rejects_bad_frames_and_sources(capsys):
+    assert main(["bench", "extract", "--seq", "09", "--frames", "5:1", "--json"]) == 2
+    assert "--frames" in capsys.readouterr().err
+    rc = main(["bench", "extract", "--seq", "09", "--frames", "1:2", "--flow", "teacher"])
+    assert rc == 2
+    assert "teacher" in capsys.readouterr().err
