@@ -69,12 +69,36 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="smallest level (default 8 cells; camera: 50 pixels)",
     )
+    p.add_argument(
+        "--mode",
+        choices=("adaptive", "fixed"),
+        default=None,
+        help="adaptive (default without --threshold): inlier threshold from the flow's own "
+        "residual spread (MAD), confidence weights, spatial coherence (docs/extract.md); "
+        "fixed: the constant threshold",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
-def _config(args):
-    from flowcore.extract import ExtractConfig
+def _adaptive(args) -> bool:
+    if args.mode == "adaptive" and args.threshold is not None:
+        raise FlowvizError("--threshold sets a fixed threshold: not with --mode adaptive")
+    return args.mode == "adaptive" or (args.mode is None and args.threshold is None)
 
+
+def _config(args):
+    from dataclasses import replace
+
+    from flowcore.extract import ExtractConfig
+    from flowcore.extract.config import ADAPTIVE
+
+    if _adaptive(args):
+        if args.min_cells is None:
+            return ADAPTIVE
+        try:
+            return replace(ADAPTIVE, min_cells=args.min_cells)
+        except ValueError as exc:
+            raise FlowvizError(f"--min-cells: {exc}") from None
     kw = {}
     if args.threshold is not None:
         kw["inlier_threshold"] = args.threshold
@@ -146,6 +170,8 @@ def run(args: argparse.Namespace) -> int:
         "depth": args.depth,
         "grid": {"extent_m": spec.extent_m, "cell_m": spec.cell_m, "shape": list(spec.shape)},
         "config": _plain(config),
+        "threshold_cells": extraction.threshold_cells,
+        "sigma_cells": extraction.sigma_cells,
         "checkpoint": None
         if pipeline is None or pipeline.checkpoint_path is None
         else str(pipeline.checkpoint_path),
@@ -215,9 +241,20 @@ def format_levels(out: dict) -> str:
 
 
 def _camera_config(args):
-    from flowcore.camera import CameraExtractConfig
-    from flowcore.camera.extract import DEFAULT_THRESHOLD_PX
+    from dataclasses import replace
 
+    from flowcore.camera import CameraExtractConfig
+    from flowcore.camera.extract import ADAPTIVE_CAMERA, DEFAULT_THRESHOLD_PX
+
+    if _adaptive(args):
+        try:
+            return (
+                ADAPTIVE_CAMERA
+                if args.min_cells is None
+                else replace(ADAPTIVE_CAMERA, min_pixels=args.min_cells)
+            )
+        except ValueError as exc:
+            raise FlowvizError(f"--min-cells: {exc}") from None
     kw = {"inlier_threshold_px": DEFAULT_THRESHOLD_PX[args.flow]}
     if args.threshold is not None:
         kw["inlier_threshold_px"] = args.threshold
@@ -260,6 +297,8 @@ def _run_camera(args: argparse.Namespace) -> int:
         "depth": args.depth,
         "image": pair.image_record(),
         "config": _plain(config),
+        "threshold_px": pair.extraction.threshold_px,
+        "sigma_px": pair.extraction.sigma_px,
         "checkpoint": None if network is None else str(network.path),
         "note": None,
         **pair.record(),

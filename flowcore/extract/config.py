@@ -84,7 +84,7 @@ class ExtractConfig:
     mad_k: float = 3.0
     threshold_ceil: float = 3.0
     coherence: bool = False
-    mover_margin: float = 2.0
+    mover_margin: float = 4.0
     scheme: Scheme = "sequential"
 
     def __post_init__(self) -> None:

@@ -28,7 +28,7 @@ def _rot(deg: float) -> np.ndarray:
 
 
 EGO = (_rot(1.0), np.array([-1.0, 0.05]))
-CAR = (_rot(-2.0), np.array([-2.4, 0.3]))  # oncoming: ~9 cells off the ego flow
+CAR = (_rot(-2.0), np.array([-3.5, 0.3]))  # oncoming: ~17 cells off the ego flow
 
 
 def _box(r0, r1, c0, c1) -> np.ndarray:
