@@ -87,7 +87,7 @@ class ViewerGui:
             self.extract_depth = gui.add_slider(
                 "Depth", min=1, max=EXTRACT_MAX_DEPTH, step=1, initial_value=2
             )
-            self.extract_flow = gui.add_dropdown("Flow", EXTRACT_FLOWS, initial_value="model")
+            self.extract_flow = gui.add_dropdown("Flow", EXTRACT_FLOWS, initial_value="dis")
             self.extract_cells = gui.add_dropdown(
                 "Cells", ("occupied", "obstacles"), initial_value="occupied"
             )

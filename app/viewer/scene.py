@@ -33,7 +33,7 @@ class SceneOptions:
     # the Extraction panel: colour scan and grid by extraction level instead
     extract_levels: bool = False
     extract_depth: int = 2
-    extract_flow: str = "model"
+    extract_flow: str = "dis"
     extract_cells: str = "occupied"
 
 

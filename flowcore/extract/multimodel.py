@@ -120,6 +120,10 @@ def multi_model_levels(levels, pool, cells: CellSet, flow, w, spec, config, dept
         alive[best] = False
         if inl.sum() < config.min_cells:
             continue
+        if config.coherence and not _is_mover(
+            RobustFit(R, t, inl, np.zeros(len(P))), P, inl, levels[0], thr_m * config.mover_margin
+        ):
+            continue  # an ego-like motion of badly estimated static cells: no proposal
         chosen.append((R, t))
         free &= ~inl
     if not chosen:
