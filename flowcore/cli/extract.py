@@ -73,9 +73,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--mode",
         choices=("adaptive", "fixed"),
         default=None,
-        help="adaptive (default without --threshold): inlier threshold from the flow's own "
-        "residual spread (MAD), confidence weights, spatial coherence (docs/extract.md); "
-        "fixed: the constant threshold",
+        help="adaptive (grid default without --threshold): inlier threshold from the flow's "
+        "own residual spread (MAD), spatial coherence (docs/extract.md); fixed: the "
+        "constant threshold (camera default)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
@@ -246,7 +246,9 @@ def _camera_config(args):
     from flowcore.camera import CameraExtractConfig
     from flowcore.camera.extract import ADAPTIVE_CAMERA, DEFAULT_THRESHOLD_PX
 
-    if _adaptive(args):
+    # the camera keeps its fixed per-source thresholds unless asked: the adaptive camera
+    # extraction reaches no target either (0 movers with DIS on twin 09, docs/extract.md)
+    if args.mode == "adaptive" and _adaptive(args):
         try:
             return (
                 ADAPTIVE_CAMERA
