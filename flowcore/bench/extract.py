@@ -30,7 +30,9 @@ The flows and their confidence (flowcore.extract.adaptive, docs/extract.md):
   (>= 0.3 m above ground: a height image has no texture on the ground);
 - ``model``: the shipped network (grid: ``default.pt`` through FlowPipeline; camera:
   ``camera.pt``), both directions, weights = the network's own occlusion mask (the
-  forward-backward test its loss uses) the same way, on the obstacle cells for the grid.
+  forward-backward test its loss uses) the same way, on the obstacle cells for the grid;
+- ``teacher`` (grid only): the label-free teacher (:mod:`flowcore.teacher`), its ego motion
+  from KISS-ICP on the pair's two scans alone, weights as for DIS.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ import numpy as np
 
 from flowcore.errors import FlowvizError
 
-GRID_SOURCES = ("gt", "dis", "farneback", "model")
+GRID_SOURCES = ("gt", "dis", "farneback", "model", "teacher")
 CAMERA_SOURCES = ("gt", "dis", "farneback", "model")
 # the smallest ground-truth mover counted (state N): 20 cells of 0.15 m = 0.45 m^2 of
 # occupied top view (a pedestrian covers 6-15, a car at 20-40 m 30-130 cells on twin 08);
@@ -116,7 +118,17 @@ def _grid_flow(source, f1, f2, spec, pipeline, cells):
 
     if source == "gt":
         return gt_pair_flow(f1, f2, spec)
-    if source == "model":
+    if source == "teacher":
+        from flowcore.eval.baselines import layer_image_u8
+        from flowcore.teacher import pair_teacher
+        from flowcore.teacher.odometry import pair_motion
+
+        g1 = compute_grid(f1.points_lidar, spec)
+        g2 = compute_grid(f2.points_lidar, spec)
+        T = pair_motion(f1.points_lidar, f2.points_lidar)
+        tfw, tbw = pair_teacher(layer_image_u8(g1), layer_image_u8(g2), T, spec)
+        fw, bw, occ = tfw.flow, tbw.flow, occupancy(g1)
+    elif source == "model":
         g1, g2 = pipeline.grids(f1), pipeline.grids(f2)
         x1, occ1 = pipeline.tensors(g1)
         x2, _ = pipeline.tensors(g2)

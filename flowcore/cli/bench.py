@@ -28,7 +28,7 @@ BENCHES = {
 }
 # flow sources of ``bench extract``; "teacher" (DESIGN.md) is not offered: no teacher flow
 # source exists in flowcore yet (docs/extract.md)
-EXTRACT_FLOWS = ("gt", "dis", "farneback", "model")
+EXTRACT_FLOWS = ("gt", "dis", "farneback", "model", "teacher")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -98,3 +98,19 @@ def kiss_icp_poses(seq: Sequence, frames: range, *, use_cache: bool = True) -> n
 def relative_motions(poses: np.ndarray) -> np.ndarray:
     """(N, 4, 4) poses -> (N - 1, 4, 4) T_{k+1}_from_k."""
     return np.stack([np.linalg.inv(poses[k + 1]) @ poses[k] for k in range(len(poses) - 1)])
+
+
+def pair_motion(points_1: np.ndarray, points_2: np.ndarray) -> np.ndarray:
+    """(4, 4) T_2_from_1 of two scans (N, >=3) registered alone by KISS-ICP (its default
+    configuration, no motion prior): for a frame pair taken out of its sequence, where
+    :func:`kiss_icp_poses` over the run is not at hand."""
+    from kiss_icp.config import load_config
+    from kiss_icp.kiss_icp import KissICP
+
+    odom = KissICP(load_config(None))
+    with _stdout_to_stderr():
+        odom.register_frame(np.asarray(points_1)[:, :3].astype(np.float64), np.zeros(0))
+        P1 = odom.last_pose.copy()
+        odom.register_frame(np.asarray(points_2)[:, :3].astype(np.float64), np.zeros(0))
+        P2 = odom.last_pose.copy()
+    return np.linalg.inv(P2) @ P1
