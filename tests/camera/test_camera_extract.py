@@ -106,6 +106,7 @@ def test_cli_camera_dis_flow_runs_and_scores(capsys, tmp_path):
     assert res["levels"][0]["gt_iou"] > 0.8 and res["levels"][0]["rot_err_deg"] < 1.0
 
 
+@pytest.mark.numerics
 def test_cli_camera_model_flow_takes_the_shipped_camera_networks(capsys, tmp_path):
     from flowcore.camera.network import default_camera_checkpoint_path
 
@@ -116,9 +117,11 @@ def test_cli_camera_model_flow_takes_the_shipped_camera_networks(capsys, tmp_pat
     assert res["flow"] == "model" and res["checkpoint"] == str(default_camera_checkpoint_path())
     assert res["config"]["inlier_threshold_px"] == 1.0
     assert "model flow" in res["image"]["weights"]
-    # level 0 is the ego motion: most of the static pixels (measured IoU 0.74); the shipped
-    # network's flow puts its rotation 2.0 deg off at this slow turn (DIS: 0.11 deg)
-    assert res["levels"][0]["gt_iou"] > 0.5 and res["levels"][0]["rot_err_deg"] < 3.0
+    # level 0 is the ego motion: most of the static pixels. Measured (issue 15): IoU 0.745
+    # and rotation error 1.99 deg on AVX-512, under ATEN_CPU_CAPABILITY=avx2 and =default,
+    # with 1 and 2 threads; IoU 0.635 and 3.43 deg on a real AVX2-only machine (OpenCV's
+    # RANSAC dispatches on the CPU itself, which no torch setting emulates). DIS: 0.11 deg.
+    assert res["levels"][0]["gt_iou"] > 0.5 and res["levels"][0]["rot_err_deg"] < 6.0
 
 
 def test_cli_camera_checkpoint_must_be_a_camera_one(capsys, tmp_path):

@@ -17,6 +17,9 @@ from flowcore.eval.camera_runner import evaluate_camera
 from flowcore.eval.rows import MethodAccumulator, method_row
 from flowcore.frame import Frame, Sequence
 
+# a trained network's numbers, or float kernels: CI also runs these on an emulated AVX2 CPU
+pytestmark = pytest.mark.numerics
+
 GRID_ROW_KEYS = set(method_row(MethodAccumulator("x"), {}, with_flow=True))
 
 

@@ -18,6 +18,9 @@ from flowcore.model import ModelConfig, build_model
 from flowcore.sim.twin import open_twin
 from flowcore.train.blur import blur_layers
 
+# a trained network's numbers, or float kernels: CI also runs these on an emulated AVX2 CPU
+pytestmark = pytest.mark.numerics
+
 SPEC = GridSpec(extent_m=19.2, cell_m=0.15)  # 128 x 128: sized down for a CPU test
 
 

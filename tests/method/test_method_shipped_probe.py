@@ -16,6 +16,9 @@ from flowcore.grid import compute_grid, normalise_layers
 from flowcore.grid.spec import GridSpec
 from flowcore.pipeline import FlowPipeline
 
+# a trained network's numbers, or float kernels: CI also runs these on an emulated AVX2 CPU
+pytestmark = pytest.mark.numerics
+
 SPEC = GridSpec(extent_m=19.2, cell_m=0.15)  # one training window (128 cells)
 
 

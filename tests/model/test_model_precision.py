@@ -7,6 +7,9 @@ from flowcore.model import ModelConfig
 from flowcore.model.precision import cpu_has_fast_bf16, resolve_precision
 from flowcore.pipeline import FlowPipeline
 
+# a trained network's numbers, or float kernels: CI also runs these on an emulated AVX2 CPU
+pytestmark = pytest.mark.numerics
+
 
 def test_resolve_precision():
     assert resolve_precision("fp32") is False

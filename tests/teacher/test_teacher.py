@@ -12,6 +12,9 @@ from flowcore.teacher.flow import TeacherConfig, fb_consistent, teacher_flow
 from flowcore.teacher.window import augmented_ego_flow
 from flowcore.train.distill import relative_transform_colrow
 
+# a trained network's numbers, or float kernels: CI also runs these on an emulated AVX2 CPU
+pytestmark = pytest.mark.numerics
+
 
 def _T(yaw_deg: float, tx: float, ty: float) -> np.ndarray:
     a = np.deg2rad(yaw_deg)
