@@ -22,6 +22,7 @@ BENCHES = {
     "grid": "flowcore.bench.grid",
     "model": "flowcore.bench.model",
     "sim": "flowcore.bench.sim",
+    "train": "flowcore.bench.train",
     "app": "app.bench",
     "load": "app.bench_load",
     "extract": "flowcore.bench.extract",

@@ -138,3 +138,36 @@ def test_fb_consistency_flags_a_contradicting_backward_flow():
 def test_teacher_config_refuses_bad_thresholds(bad):
     with pytest.raises(ValueError):
         TeacherConfig(**bad)
+
+
+def test_training_with_the_teacher_logs_its_terms_and_follows_its_odometry(tmp_path, monkeypatch):
+    """A teacher run on a toy street: the teacher's terms are logged, its odometry is KISS-ICP
+    on the scans (close to the street's true 0.8 m, 1 deg per frame), cached on disk."""
+    import dataclasses
+    import json
+    import sys
+    from pathlib import Path
+
+    monkeypatch.setenv("FLOWVIZ_CACHE", str(tmp_path / "cache"))
+    sys.path.insert(0, str(Path(__file__).parents[1] / "train"))
+    from toy_sequence import ToySequence
+
+    from flowcore.train.config import TeacherTrainConfig, load_train_config
+    from flowcore.train.data import PairSource
+    from flowcore.train.loop import train
+
+    cfg = load_train_config(Path(__file__).parents[1] / "train" / "tiny.yaml")
+    cfg = dataclasses.replace(cfg, teacher=TeacherTrainConfig(enabled=True, margin_cells=8))
+    src = PairSource(
+        cfg.data, cfg.grid, augment=cfg.augment, teacher=cfg.teacher, sequences=[ToySequence(6)]
+    )
+    T = src.teacher_motion(0, 2)
+    assert abs(abs(T[0, 3]) - 0.8) < 0.1
+    assert abs(abs(np.rad2deg(np.arctan2(T[1, 0], T[0, 0]))) - 1.0) < 0.3
+    assert list((tmp_path / "cache" / "teacher").glob("kiss_*.npy"))
+    train(cfg, tmp_path / "run", steps=2, progress=False, source=src)
+    log = [json.loads(x) for x in (tmp_path / "run" / "train_log.jsonl").read_text().splitlines()]
+    assert len(log) == 2
+    for rec in log:
+        assert rec["teacher"] > 0 and np.isfinite(rec["teacher_epe_cells"])
+        assert 0 < rec["teacher_confidence_mean"] <= 1
