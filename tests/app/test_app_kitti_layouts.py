@@ -65,7 +65,8 @@ def kitti_client(tmp_path) -> Iterator[TestClient]:
         camera_network=None,
     )  # the default opener: the real KITTI readers
     try:
-        with TestClient(create_app(state, viewer_port=None), raise_server_exceptions=False) as c:
+        app = create_app(state, viewer_port=None)
+        with TestClient(app, base_url="http://127.0.0.1", raise_server_exceptions=False) as c:
             yield c
     finally:
         state.close()
@@ -91,7 +92,7 @@ def test_a_sequence_without_poses_serves_frames_views_and_a_trajectory(kitti_cli
         png = c.get(f"/api/sequences/11/frames/2/views/{view}.png")
         assert png.status_code == 200 and png.content[:4] == b"\x89PNG", view
     assert c.get("/api/sequences/11/frames/3/boxes").status_code == 200
-    t = c.get("/api/sequences/11/trajectory", params={"compute_to": N - 1})
+    t = c.get("/api/sequences/11/trajectory", params={"compute_to": N - 1, "wait": 30})
     assert t.status_code == 200, t.text
     t = t.json()
     assert t["reference"] is None and "poses/11.txt: does not exist" in t["reference_note"]
@@ -106,6 +107,6 @@ def test_a_raw_drive_has_its_oxts_reference(kitti_client):
     ref = np.array(body["reference_T_2_from_1"])
     # the street's ego drives 1 m a frame along x: frame 0 is 1 m behind frame 1
     np.testing.assert_allclose(ref[:3, 3], [-1.0, 0.0, 0.0], atol=0.03)
-    t = c.get(f"/api/sequences/{DRIVE}/trajectory", params={"compute_to": 2}).json()
+    t = c.get(f"/api/sequences/{DRIVE}/trajectory", params={"compute_to": 2, "wait": 30}).json()
     assert t["reference_note"] is None and len(t["reference"]["frames"]) == N
     np.testing.assert_allclose(t["reference"]["positions"][3], [3.0, 0.0, 0.0], atol=0.05)

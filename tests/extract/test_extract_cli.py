@@ -138,6 +138,6 @@ def test_bench_extract_json_on_two_frames(twin09, capsys):
 def test_bench_extract_rejects_bad_frames_and_sources(capsys):
     assert main(["bench", "extract", "--seq", "09", "--frames", "5:1", "--json"]) == 2
     assert "--frames" in capsys.readouterr().err
-    rc = main(["bench", "extract", "--seq", "09", "--frames", "1:2", "--flow", "teacher"])
-    assert rc == 2
+    args = ["bench", "extract", "--seq", "09", "--frames", "1:2", "--flow", "teacher"]
+    assert main([*args, "--modality", "camera"]) == 2  # the teacher is a grid flow
     assert "teacher" in capsys.readouterr().err

@@ -447,8 +447,8 @@ def toy_pairs(monkeypatch):
     from flowcore.train import loop
     from flowcore.train.data import PairSource
 
-    def source(data, grid, augment=None, proxy=None):
-        return PairSource(data, grid, augment=augment, proxy=proxy, sequences=[ToySequence(4)])
+    def source(data, grid, **kwargs):
+        return PairSource(data, grid, sequences=[ToySequence(4)], **kwargs)
 
     monkeypatch.setattr(loop, "PairSource", source)
 
