@@ -6,6 +6,7 @@ stray ``*.tmp-*`` file that is ignored.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from collections.abc import Callable
@@ -94,3 +95,20 @@ class output_errors:  # noqa: N801 (used as a context manager, like contextlib's
 
         where = exc.filename or self.out
         raise FlowvizError(f"{where}: cannot write the outputs ({_os_reason(exc)})") from None
+
+
+@contextlib.contextmanager
+def stdout_to_stderr():
+    """Point file descriptor 1 at stderr for the block: C/C++ libraries (KISS-ICP's core)
+    print there, and stdout holds a command's one JSON object."""
+    import sys
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)

@@ -24,9 +24,6 @@ camera rows (:mod:`flowcore.eval.camera_runner`).
 
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
 import time
 
 import numpy as np
@@ -40,6 +37,7 @@ from flowcore.eval.rows import (
     progress_bar,
     trajectory_metrics,
 )
+from flowcore.fileio import stdout_to_stderr
 from flowcore.frame import Sequence
 from flowcore.pipeline import FlowFn, FlowPipeline
 
@@ -152,7 +150,7 @@ def _kiss_icp_row(
     poses = []
     no_timestamps = np.zeros(0)  # per-point times of zeros would make its deskewing divide by 0
     # its C++ core prints warnings on fd 1, which holds our JSON
-    with progress_bar(progress, len(frames), "kiss-icp") as bar, _stdout_to_stderr():
+    with progress_bar(progress, len(frames), "kiss-icp") as bar, stdout_to_stderr():
         for i in frames:
             pts = seq.frame(i).points_lidar[:, :3].astype(np.float64)
             t0 = time.perf_counter()
@@ -167,17 +165,3 @@ def _kiss_icp_row(
     acc.motions = [np.linalg.inv(poses[k + 1]) @ poses[k] for k in range(len(poses) - 1)]
     row = method_row(acc, trajectory_metrics(seq, frames, acc.motions), with_flow=False)
     return row, acc.motions
-
-
-@contextlib.contextmanager
-def _stdout_to_stderr():
-    """Point file descriptor 1 at stderr for the block (C/C++ libraries print there)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        os.dup2(2, 1)
-        yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)

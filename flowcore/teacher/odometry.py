@@ -7,15 +7,12 @@ frame); only relative motions ``T_2_from_1 = inv(P_2) @ P_1`` are used.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
-import os
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from flowcore.fileio import atomic_write_bytes
+from flowcore.fileio import atomic_write_bytes, stdout_to_stderr
 from flowcore.frame import Sequence
 from flowcore.paths import cache_dir
 
@@ -44,20 +41,6 @@ def _cache_path(seq: Sequence, frames: range) -> Path:
     )
 
 
-@contextlib.contextmanager
-def _stdout_to_stderr():
-    """Point file descriptor 1 at stderr for the block (KISS-ICP's C++ core prints there)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        os.dup2(2, 1)
-        yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
 def kiss_icp_poses(seq: Sequence, frames: range, *, use_cache: bool = True) -> np.ndarray:
     """(len(frames), 4, 4) float64 KISS-ICP poses of ``frames`` (registered in order from
     ``frames.start``). Cached under ``$FLOWVIZ_CACHE/teacher``.
@@ -78,7 +61,7 @@ def kiss_icp_poses(seq: Sequence, frames: range, *, use_cache: bool = True) -> n
     odom = KissICP(load_config(None))
     no_timestamps = np.zeros(0)
     poses = []
-    with _stdout_to_stderr():
+    with stdout_to_stderr():
         for i in frames:
             odom.register_frame(seq.frame(i).points_lidar[:, :3].astype(np.float64), no_timestamps)
             poses.append(odom.last_pose.copy())
@@ -108,7 +91,7 @@ def pair_motion(points_1: np.ndarray, points_2: np.ndarray) -> np.ndarray:
     from kiss_icp.kiss_icp import KissICP
 
     odom = KissICP(load_config(None))
-    with _stdout_to_stderr():
+    with stdout_to_stderr():
         odom.register_frame(np.asarray(points_1)[:, :3].astype(np.float64), np.zeros(0))
         P1 = odom.last_pose.copy()
         odom.register_frame(np.asarray(points_2)[:, :3].astype(np.float64), np.zeros(0))
