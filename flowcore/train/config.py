@@ -335,8 +335,9 @@ class RunConfig:
     checkpoint_every: int = 50
     num_threads: int = 0  # 0: leave torch's default
     # Run the network's forward and backward passes under bfloat16 autocast (the losses
-    # stay float32): "auto" where the CPU has bf16 units (flowcore.model.precision; on an
-    # AVX-512 BF16 / AMX CPU a step's network part measured 2-5x faster), "on", "off".
+    # stay float32): "auto" where the CPU has bf16 units (flowcore.model.precision), "on",
+    # "off". Measured with `flowviz bench train` on an idle AVX-512/AMX CPU: no gain over
+    # fp32 on the whole default step, whose data preparation is a third of it.
     bf16: str = "off"
     # Also keep RUN_DIR/step_NNNNNN.pt every this many steps (for choosing a checkpoint
     # by validation afterwards: training on the twin is not monotonic on twin 09).
