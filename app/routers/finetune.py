@@ -13,7 +13,9 @@ from app.schemas import ErrorOut, FinetuneRequest, FinetuneSettingsBody, Finetun
 
 router = APIRouter(tags=["finetune"])
 
-JobId = Annotated[str, Path(min_length=1, max_length=24, pattern=r"^ft-[0-9]{1,12}$")]
+# Any short id is looked up (an unknown one, "nope" included, is 404 as the docs say);
+# only an over-long one is a malformed request (422).
+JobId = Annotated[str, Path(min_length=1, max_length=24)]
 
 
 @router.post(

@@ -78,6 +78,7 @@ def test_bad_finetune_requests(client, body, status):
 
 def test_unknown_jobs_are_404_and_odd_ids_422(client):
     assert client.get("/api/jobs/ft-999").status_code == 404
+    assert client.get("/api/jobs/nope").status_code == 404  # issue 17: the docs say 404
     assert client.get("/api/jobs/..%2F..").status_code in (404, 422)
     assert client.get("/api/jobs/" + "9" * 100).status_code == 422
 
