@@ -33,6 +33,14 @@ def available_views(result: PairResult) -> list[str]:
     return [n for n in order if n in have]
 
 
+def render_layer(grid, name: str) -> np.ndarray:
+    """(H, W, 3) uint8 RGB of grid layer ``name`` of one frame's GridMap: what the layer
+    views of a pair show for its current frame, and all frame 0 (which has no pair) can show."""
+    if name not in grid.layer_names:
+        raise ViewUnavailable(f"view {name!r} is not a grid layer")
+    return layer_to_rgb(grid.layers[list(grid.layer_names).index(name)], name)
+
+
 def render_view(result: PairResult, name: str) -> np.ndarray:
     """(H, W, 3) uint8 RGB of view ``name`` (a member of :data:`VIEW_NAMES`)."""
     if name not in VIEW_NAMES:

@@ -7,11 +7,17 @@ from fastapi import APIRouter, Request, Response
 from app.deps import FrameDep, StateDep, ViewDep
 from app.present import boxes_out, result_out
 from app.schemas import BoxesOut, ErrorOut, ResultOut
+from app.views import render_layer
 from flowcore.conventions import invert_se3
+from flowcore.grid.layers import LAYER_NAMES
+from flowcore.viz import encode_png
 
 router = APIRouter(tags=["frames"])
 
-ERRORS = {404: {"model": ErrorOut}, 409: {"model": ErrorOut, "description": "frame 0 has no pair"}}
+ERRORS = {
+    404: {"model": ErrorOut},
+    409: {"model": ErrorOut, "description": "frame 0 has no pair (its grid-layer views exist)"},
+}
 
 
 @router.get(
@@ -20,6 +26,10 @@ ERRORS = {404: {"model": ErrorOut}, 409: {"model": ErrorOut, "description": "fra
     response_class=Response,
 )
 def view_png(frame: FrameDep, view: ViewDep, state: StateDep, request: Request) -> Response:
+    if frame.index == 0 and view in LAYER_NAMES:
+        # a grid layer needs one frame, so frame 0 (no pair) has its layer views too
+        grid = state.pipeline().grids(state.sequence(frame.seq).frame(0))
+        return Response(encode_png(render_layer(grid, view)), media_type="image/png")
     entry = state.pair(frame.seq, frame.index)
     etag = f'"{frame.seq}-{frame.index}-{entry.key.model_version}-{hash(entry.key.loss_config) & 0xFFFFFFFF:x}-{view}"'
     headers = {"ETag": etag, "Cache-Control": "no-cache"}

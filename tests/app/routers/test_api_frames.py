@@ -70,6 +70,21 @@ def test_frame_zero_says_it_has_no_pair(client):
         assert r.status_code == 409 and "no previous frame" in r.json()["detail"]
 
 
+def test_frame_zero_has_its_grid_layer_views(client):
+    """A layer needs one frame (issue 17: count.png and the like answered 409 at frame 0),
+    and frame 0's is that frame's own grid: frame 1's layer views show frame 1's."""
+    import io
+
+    from PIL import Image
+
+    r0 = client.get("/api/sequences/09/frames/0/views/count.png")
+    assert r0.status_code == 200 and r0.headers["content-type"] == "image/png"
+    img = np.asarray(Image.open(io.BytesIO(r0.content)))
+    assert img.ndim == 3 and img.shape[0] == img.shape[1] and img.std() > 0
+    r1 = client.get("/api/sequences/09/frames/1/views/count.png")
+    assert r1.status_code == 200 and r1.content != r0.content  # the street moved 1 m
+
+
 def test_boxes_last_current_propagated(client):
     body = client.get("/api/sequences/09/frames/2/boxes").json()
     assert [len(body[k]) for k in ("last", "current", "propagated")] == [1, 1, 1]
