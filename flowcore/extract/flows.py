@@ -69,15 +69,18 @@ def select_cells(flow: PairFlow, grid_1: GridMap, cells: str) -> PairFlow:
     return PairFlow(flow.flow_cells, w, flow.source)
 
 
-def _no_gt(frame: Frame) -> FlowvizError:
+def _no_gt(frame_1: Frame, frame_2: Frame) -> FlowvizError:
+    """The pair (frame_1, frame_2), i.e. frame ``frame_2.index``'s result, has no ground-truth
+    flow. Worded for the CLI and the API alike (no flag names)."""
     return FlowvizError(
-        f"--flow gt: frame {frame.index} has no ground truth (only the synthetic twin has it)"
+        f"flow source 'gt': the pair ({frame_1.index}, {frame_2.index}) has no ground truth "
+        "(only the synthetic twin has it)"
     )
 
 
 def gt_pair_flow(frame_1: Frame, frame_2: Frame, spec: GridSpec) -> PairFlow:
     if frame_1.gt is None:
-        raise _no_gt(frame_1)
+        raise _no_gt(frame_1, frame_2)
     gt = rasterise_gt(frame_1, frame_2, spec)
     return PairFlow(gt.flow, gt.valid, "gt")
 
@@ -141,7 +144,7 @@ def flow_from_result(
         flow = PairFlow(result.flow_fw, result.occupancy_1.astype(np.float32), "model")
     elif source == "gt":
         if result.gt_flow is None or result.gt_valid is None:
-            raise _no_gt(frame_1)
+            raise _no_gt(frame_1, frame_2)
         flow = PairFlow(result.gt_flow, result.gt_valid, "gt")
     elif source == "dis":
         flow = dis_pair_flow(frame_1, frame_2, result.grid_1, result.grid_2, result.spec)

@@ -138,6 +138,8 @@ def test_extract_with_dis_flow_and_its_mask(client):
     [
         ({"frame": 1, "modality": "camera"}, 404, "no camera images"),  # a lidar-only street
         ({"frame": 1, "flow": "gt"}, 422, "no ground truth"),
+        # names the pair of the frame asked for, no CLI flag (issue 17)
+        ({"frame": 2, "flow": "gt"}, 422, "flow source 'gt': the pair (1, 2) has no ground"),
         ({"frame": 0}, 409, "no previous frame"),
         ({"frame": 99}, 404, "out of range"),
         ({"frame": 1, "seq": "zz"}, 404, "zz"),
