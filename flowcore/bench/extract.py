@@ -284,7 +284,9 @@ def run_extract_bench(
         "precision_at_0.5": {s: r["precision_at_0.5"] for s, r in rows.items()},
         "rows": rows,
         "upper_bound": "gt" if "gt" in sources else None,
-        **bench_environment(bf16=False, runtime="pytorch-eager" if uses_net else "none", precision="fp32"),
+        **bench_environment(
+            bf16=False, runtime="pytorch-eager" if uses_net else "none", precision="fp32"
+        ),
     }
     return out
 
