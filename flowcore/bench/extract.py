@@ -363,18 +363,7 @@ def _grid_frame(flow, f1, f2, spec, depth, mode, scheme, min_gt, source):
     except DegenerateInputError as exc:
         return _empty(len(movers), str(exc))
     static = valid & (gt.moving_mask > 0.5) & ex.weighted
-    ego = ex[0].mask
-    ego_iou = float((ego & static).sum() / max((ego | static).sum(), 1))
-    m, n_lv, ious = match_movers([lv.mask for lv in ex[1:]], ids, movers, small)
-    return {
-        "n_movers": len(movers),
-        "n_matched": m,
-        "n_levels": n_lv,
-        "ego_iou": ego_iou,
-        "threshold": ex.threshold_cells,
-        "stop_reason": ex.stop_reason,
-        "ious": ious,
-    }
+    return _score(ex, static, ids, movers, small, ex.threshold_cells)
 
 
 def _camera_frame(flow, f1, f2, gt, depth, mode, min_gt, source):
@@ -394,6 +383,12 @@ def _camera_frame(flow, f1, f2, gt, depth, mode, min_gt, source):
     except DegenerateInputError as exc:
         return _empty(len(movers), str(exc))
     static = valid & ~moving & ex.weighted
+    return _score(ex, static, ids, movers, small, ex.threshold_px)
+
+
+def _score(ex, static, ids, movers, small, threshold) -> dict:
+    """One frame's figures from an extraction ``ex`` (grid or camera): the ego level's IoU
+    with the weighted static cells (pixels) ``static``, the movers matched at IoU >= 0.5."""
     ego = ex[0].mask
     ego_iou = float((ego & static).sum() / max((ego | static).sum(), 1))
     m, n_lv, ious = match_movers([lv.mask for lv in ex[1:]], ids, movers, small)
@@ -402,7 +397,7 @@ def _camera_frame(flow, f1, f2, gt, depth, mode, min_gt, source):
         "n_matched": m,
         "n_levels": n_lv,
         "ego_iou": ego_iou,
-        "threshold": ex.threshold_px,
+        "threshold": threshold,
         "stop_reason": ex.stop_reason,
         "ious": ious,
     }

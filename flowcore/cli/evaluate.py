@@ -82,8 +82,7 @@ def _report(args: argparse.Namespace, out: dict, frames: range, *, epe_unit: str
     from flowcore.eval.rows import compare_to_baselines, format_comparison, format_table
 
     model = "camera_model" if args.modality == "camera" else "model"
-    bf16 = bool(out.get("bf16", False))
-    out = {**bench_environment(bf16=bf16), **out}
+    out = {**bench_environment(bf16=False), **out}  # eval runs every network in fp32
     out.update(
         {
             "sequence": args.seq,

@@ -24,8 +24,6 @@ camera rows (:mod:`flowcore.eval.camera_runner`).
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from flowcore.eval.baselines import FLOW_BASELINES
@@ -37,7 +35,6 @@ from flowcore.eval.rows import (
     progress_bar,
     trajectory_metrics,
 )
-from flowcore.fileio import stdout_to_stderr
 from flowcore.frame import Sequence
 from flowcore.pipeline import FlowFn, FlowPipeline
 
@@ -138,30 +135,23 @@ def _kiss_icp_row(
 ) -> tuple[dict, list[np.ndarray] | None]:
     """KISS-ICP (its default config) on the same scans: odometry only. Returns its row and
     its per-pair motions (None when it could not run)."""
+    from flowcore.eval.trajectory import relative_motions
+    from flowcore.teacher.odometry import register
+
     acc = MethodAccumulator("kiss_icp")
     try:
-        from kiss_icp.config import load_config
-        from kiss_icp.kiss_icp import KissICP
+        with progress_bar(progress, len(frames), "kiss-icp") as bar:
+            poses, acc.ms = register(
+                (seq.frame(i).points_lidar for i in frames), on_scan=bar.update
+            )
     except ImportError:
         row = method_row(acc, {}, with_flow=False)
         row["note"] = "kiss-icp not installed (pip install kiss-icp)"
         return row, None
-    odom = KissICP(load_config(None))
-    poses = []
-    no_timestamps = np.zeros(0)  # per-point times of zeros would make its deskewing divide by 0
-    # its C++ core prints warnings on fd 1, which holds our JSON
-    with progress_bar(progress, len(frames), "kiss-icp") as bar, stdout_to_stderr():
-        for i in frames:
-            pts = seq.frame(i).points_lidar[:, :3].astype(np.float64)
-            t0 = time.perf_counter()
-            odom.register_frame(pts, no_timestamps)
-            acc.ms.append(1000.0 * (time.perf_counter() - t0))
-            poses.append(odom.last_pose.copy())
-            bar.update(1)
-    if not np.isfinite(np.stack(poses)).all():
+    if not np.isfinite(poses).all():
         row = method_row(acc, {}, with_flow=False)
         row["note"] = "kiss-icp produced non-finite poses"
         return row, None
-    acc.motions = [np.linalg.inv(poses[k + 1]) @ poses[k] for k in range(len(poses) - 1)]
+    acc.motions = list(relative_motions(poses))
     row = method_row(acc, trajectory_metrics(seq, frames, acc.motions), with_flow=False)
     return row, acc.motions

@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from flowcore.teacher.flow import TEACHER_VERSION, TeacherConfig, TeacherLabels, teacher_flow
+from flowcore.teacher.flow import TeacherConfig, TeacherLabels, teacher_flow
 
-__all__ = ["TEACHER_VERSION", "TeacherConfig", "TeacherLabels", "teacher_flow", "teacher_flow_fn"]
+__all__ = ["TeacherConfig", "TeacherLabels", "teacher_flow", "teacher_flow_fn"]
 
 
 def pair_teacher(image_1, image_2, T_2_from_1, spec, config: TeacherConfig = TeacherConfig()):

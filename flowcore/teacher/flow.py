@@ -29,10 +29,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from flowcore.eval.baselines import MAX_HEIGHT_RANGE_M
-
-TEACHER_VERSION = 2  # bump when the labels change (cache keys carry it)
-
 
 @dataclass(frozen=True)
 class TeacherConfig:
@@ -169,6 +165,10 @@ def teacher_flow(
             b's cells).
         config: thresholds.
     """
+    # the images' full scale (255 = this many metres); imported here, not at the top, so
+    # that training configs (which hold a TeacherConfig) import this module cheaply
+    from flowcore.eval.baselines import MAX_HEIGHT_RANGE_M
+
     occ_a, occ_b = image_a > 0, image_b > 0
     cut_u8 = config.height_cut_m / MAX_HEIGHT_RANGE_M * 255.0
     tall = occ_a & (image_a > cut_u8)

@@ -8,6 +8,8 @@ frame); only relative motions ``T_2_from_1 = inv(P_2) @ P_1`` are used.
 from __future__ import annotations
 
 import hashlib
+import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +43,31 @@ def _cache_path(seq: Sequence, frames: range) -> Path:
     )
 
 
+def register(
+    scans: Iterable[np.ndarray], *, on_scan: Callable[[], object] | None = None
+) -> tuple[np.ndarray, list[float]]:
+    """KISS-ICP (its default configuration) over (N, >=3) scans in order: (len, 4, 4)
+    float64 poses T_world_from_lidar (world = the first scan) and each scan's registration
+    time in ms. ``on_scan`` is called after each (a progress bar). Raises ImportError
+    without kiss-icp; non-finite poses are the caller's to judge."""
+    from kiss_icp.config import load_config
+    from kiss_icp.kiss_icp import KissICP
+
+    odom = KissICP(load_config(None))
+    no_timestamps = np.zeros(0)  # per-point times of zeros would make its deskewing divide by 0
+    poses, ms = [], []
+    with stdout_to_stderr():  # its C++ core prints on fd 1, which may hold a JSON object
+        for pts in scans:
+            xyz = np.asarray(pts)[:, :3].astype(np.float64)
+            t0 = time.perf_counter()
+            odom.register_frame(xyz, no_timestamps)
+            ms.append(1000.0 * (time.perf_counter() - t0))
+            poses.append(odom.last_pose.copy())
+            if on_scan is not None:
+                on_scan()
+    return np.stack(poses), ms
+
+
 def kiss_icp_poses(seq: Sequence, frames: range, *, use_cache: bool = True) -> np.ndarray:
     """(len(frames), 4, 4) float64 KISS-ICP poses of ``frames`` (registered in order from
     ``frames.start``). Cached under ``$FLOWVIZ_CACHE/teacher``.
@@ -55,17 +82,7 @@ def kiss_icp_poses(seq: Sequence, frames: range, *, use_cache: bool = True) -> n
         poses = np.load(path)
         if poses.shape == (len(frames), 4, 4) and np.isfinite(poses).all():
             return poses
-    from kiss_icp.config import load_config
-    from kiss_icp.kiss_icp import KissICP
-
-    odom = KissICP(load_config(None))
-    no_timestamps = np.zeros(0)
-    poses = []
-    with stdout_to_stderr():
-        for i in frames:
-            odom.register_frame(seq.frame(i).points_lidar[:, :3].astype(np.float64), no_timestamps)
-            poses.append(odom.last_pose.copy())
-    out = np.stack(poses)
+    out, _ = register(seq.frame(i).points_lidar for i in frames)
     if not np.isfinite(out).all():
         raise ValueError(f"KISS-ICP gave non-finite poses on {seq.name} frames {frames}")
     if path is not None:
@@ -78,22 +95,9 @@ def kiss_icp_poses(seq: Sequence, frames: range, *, use_cache: bool = True) -> n
     return out
 
 
-def relative_motions(poses: np.ndarray) -> np.ndarray:
-    """(N, 4, 4) poses -> (N - 1, 4, 4) T_{k+1}_from_k."""
-    return np.stack([np.linalg.inv(poses[k + 1]) @ poses[k] for k in range(len(poses) - 1)])
-
-
 def pair_motion(points_1: np.ndarray, points_2: np.ndarray) -> np.ndarray:
     """(4, 4) T_2_from_1 of two scans (N, >=3) registered alone by KISS-ICP (its default
     configuration, no motion prior): for a frame pair taken out of its sequence, where
     :func:`kiss_icp_poses` over the run is not at hand."""
-    from kiss_icp.config import load_config
-    from kiss_icp.kiss_icp import KissICP
-
-    odom = KissICP(load_config(None))
-    with stdout_to_stderr():
-        odom.register_frame(np.asarray(points_1)[:, :3].astype(np.float64), np.zeros(0))
-        P1 = odom.last_pose.copy()
-        odom.register_frame(np.asarray(points_2)[:, :3].astype(np.float64), np.zeros(0))
-        P2 = odom.last_pose.copy()
+    (P1, P2), _ = register((points_1, points_2))
     return np.linalg.inv(P2) @ P1

@@ -17,6 +17,7 @@ from flowcore.config_io import check_int, check_number, dump_yaml, from_dict, lo
 from flowcore.grid.spec import GridSpec
 from flowcore.losses.config import LossConfig
 from flowcore.model.config import ModelConfig
+from flowcore.teacher.flow import TeacherConfig
 
 # Bounds of a sane configuration (refused at load, before any work). A learning rate
 # outside them is a typo (the shipped configs use 1e-5 ... 1e-3), a batch beyond
@@ -283,23 +284,15 @@ class TeacherTrainConfig:
     issue 16), after ZeroFlow. Every step also regresses, with weight ``weight``, the
     teacher's forward flow of the augmented window (KISS-ICP ego flow on static cells, one
     translation per moving cluster), as the multi-scale EPE weighted by the teacher's
-    confidence; the paper's objective keeps training beside it. The other fields are
-    :class:`flowcore.teacher.TeacherConfig`'s thresholds. ``margin_cells``: the teacher's
-    DIS and clusters are computed on the window plus this margin (clamped)."""
+    confidence; the paper's objective keeps training beside it. ``labels``: the teacher's
+    thresholds (:class:`flowcore.teacher.TeacherConfig`, its defaults unless set);
+    ``margin_cells``: its DIS and clusters are computed on the window plus this margin
+    (clamped)."""
 
     enabled: bool = False
     weight: float = 1.0
     margin_cells: int = 32
-    height_cut_m: float = 0.3
-    residual_cells: float = 1.5
-    min_cluster_cells: int = 8
-    move_cells: float = 1.0
-    agree_cells: float = 1.5
-    unexplained: bool = True
-    evidence: str = "warp"
-    warp_tol_m: float = 0.15
-    mover_flow: str = "dis"
-    grow_cells: int = 1
+    labels: TeacherConfig = field(default_factory=TeacherConfig)
 
     def __post_init__(self) -> None:
         w = self.weight
@@ -308,24 +301,6 @@ class TeacherTrainConfig:
         m = self.margin_cells
         if isinstance(m, bool) or not isinstance(m, int) or not (0 <= m <= 512):
             raise ValueError(f"teacher.margin_cells must be an int in [0, 512], got {m!r}")
-        _ = self.labels  # validates the thresholds
-
-    @property
-    def labels(self):
-        from flowcore.teacher.flow import TeacherConfig
-
-        return TeacherConfig(
-            height_cut_m=self.height_cut_m,
-            residual_cells=self.residual_cells,
-            min_cluster_cells=self.min_cluster_cells,
-            move_cells=self.move_cells,
-            agree_cells=self.agree_cells,
-            unexplained=self.unexplained,
-            evidence=self.evidence,
-            warp_tol_m=self.warp_tol_m,
-            mover_flow=self.mover_flow,
-            grow_cells=self.grow_cells,
-        )
 
 
 @dataclass(frozen=True)
