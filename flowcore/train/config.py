@@ -132,9 +132,14 @@ class DataConfig:
     # flow in the sparse far field at inference (measured: static EPE 1.56 m on a 60 m
     # grid, worse than zero flow's 1.0 m, after training on centred 19.2 m grids).
     crop_cells: int | None = None
+    # Precompute this many samples per pair (windows, augmentations and teacher labels)
+    # into a memory-mapped store before training (flowcore.train.store); 0 = prepare each
+    # batch in the step. A store needs crop_cells and no proxy.
+    precompute_samples_per_pair: int = 0
 
     def __post_init__(self) -> None:
         check_id_list("data.twin_sequences", self.twin_sequences)
+        check_int("data.precompute_samples_per_pair", self.precompute_samples_per_pair, lo=0, hi=64)
         check_id_list("data.tracking_replay", self.tracking_replay)
         object.__setattr__(self, "twin_sequences", tuple(self.twin_sequences))
         object.__setattr__(self, "tracking_replay", tuple(self.tracking_replay))
@@ -287,12 +292,16 @@ class TeacherTrainConfig:
     confidence; the paper's objective keeps training beside it. ``labels``: the teacher's
     thresholds (:class:`flowcore.teacher.TeacherConfig`, its defaults unless set);
     ``margin_cells``: its DIS and clusters are computed on the window plus this margin
-    (clamped)."""
+    (clamped). ``max_motion_disagreement_m``: a pair whose odometry translation is further
+    than this from the robust rigid fit of the grids' DIS flow gets no teacher label
+    (:mod:`flowcore.teacher.check`; KISS-ICP reports a standstill on straight roads between
+    walls); null = no check."""
 
     enabled: bool = False
     weight: float = 1.0
     margin_cells: int = 32
     labels: TeacherConfig = field(default_factory=TeacherConfig)
+    max_motion_disagreement_m: float | None = 0.25
 
     def __post_init__(self) -> None:
         w = self.weight
@@ -301,6 +310,9 @@ class TeacherTrainConfig:
         m = self.margin_cells
         if isinstance(m, bool) or not isinstance(m, int) or not (0 <= m <= 512):
             raise ValueError(f"teacher.margin_cells must be an int in [0, 512], got {m!r}")
+        d = self.max_motion_disagreement_m
+        if d is not None:
+            check_number("teacher.max_motion_disagreement_m", d, lo=0.0, hi=100.0)
 
 
 @dataclass(frozen=True)

@@ -51,6 +51,7 @@ class PairSource:
         self.proxy = proxy
         self.teacher = teacher
         self._teacher_poses: dict[int, np.ndarray] = {}
+        self._teacher_checks: dict[int, np.ndarray] = {}
         self.crop_cells = data.crop_cells
         if self.crop_cells is not None and self.crop_cells > min(spec.shape):
             raise ValueError(
@@ -156,6 +157,54 @@ class PairSource:
         P = self._teacher_poses[seq_k]
         return np.linalg.inv(P[i + 1]) @ P[i]
 
+    def teacher_trusted(self, seq_k: int, i: int) -> bool:
+        """Whether pair (i, i+1)'s teacher odometry passes the label-free motion check
+        (:mod:`flowcore.teacher.check`, ``teacher.max_motion_disagreement_m``); computed
+        for the whole sequence once and cached on disk beside the poses."""
+        limit = self.teacher.max_motion_disagreement_m
+        if limit is None:
+            return True
+        return bool(self.teacher_disagreements(seq_k)[i] <= limit)
+
+    def teacher_disagreements(self, seq_k: int) -> np.ndarray:
+        """(pairs,) metres between the teacher odometry's and the grids' DIS-fit translation."""
+        if seq_k not in self._teacher_checks:
+            from flowcore.eval.baselines import layer_image_u8
+            from flowcore.paths import cache_dir
+            from flowcore.teacher.check import check_cache_name, sequence_disagreements_m
+
+            self.teacher_motion(seq_k, 0)
+            poses = self._teacher_poses[seq_k]
+            grid_key = repr(self.grid_config)
+            cache = cache_dir() / "teacher" / check_cache_name(poses, self.spec, grid_key)
+
+            def image(j: int) -> np.ndarray:
+                return layer_image_u8(
+                    compute_grid(self.points(seq_k, j), self.spec, config=self.grid_config)
+                )
+
+            self._teacher_checks[seq_k] = sequence_disagreements_m(
+                image, poses, self.spec, cache=cache
+            )
+        return self._teacher_checks[seq_k]
+
+    def prepare_teacher(self) -> None:
+        """Compute (or read from the cache) every sequence's teacher odometry and motion
+        check up front (before worker processes that would each compute them)."""
+        import sys
+
+        limit = self.teacher.max_motion_disagreement_m
+        for k, seq in enumerate(self.sequences):
+            self.teacher_motion(k, 0)
+            if limit is not None:
+                d = self.teacher_disagreements(k)
+                print(
+                    f"flowviz train: teacher odometry of {seq.name}: {int((d > limit).sum())} of "
+                    f"{len(d)} pairs fail the motion check (> {limit} m from the grids' "
+                    f"flow fit; median {np.median(d):.2f} m), no teacher label there",
+                    file=sys.stderr,
+                )
+
     def teacher_window(self, seq_k, i, aug, images, crop_origin, occ_1):
         """The teacher's forward flow (2, h, w) float32 cells and confidence (1, h, w) on the
         occupied frame-1 cells of the window at ``crop_origin`` (None: whole grid) of the
@@ -181,7 +230,8 @@ class PairSource:
         lab = window_teacher(
             images[0], images[1], ego, region, (r0, c0, r0 + h, c0 + w), self.teacher.labels
         )
-        return lab.flow, (lab.confidence[None] * occ_1).astype(np.float32)
+        trusted = float(self.teacher_trusted(seq_k, i))
+        return lab.flow, (lab.confidence[None] * occ_1 * trusted).astype(np.float32)
 
     def proxy_window(self, image_1, image_2, crop_origin, occ_1, occ_2):
         """The classical flow (``proxy.method``) of two (H, W) uint8 max-height images in

@@ -97,6 +97,7 @@ def _train(
     if config.run.num_threads > 0:
         torch.set_num_threads(config.run.num_threads)
     torch.manual_seed(config.run.seed)  # identical initial weights on every rank
+    from_config = source is None  # a source built here from the config, not a caller's
     source = source or PairSource(
         config.data,
         config.grid,
@@ -105,6 +106,7 @@ def _train(
         teacher=config.teacher,
     )
     total = total_steps_for(config, len(source), info.world_size, steps)
+    batches = _batches_for(config, source, info, from_config=from_config)
     # The loss sees the training window. Its rigid fit is a full SE(2), so a window off
     # the sensor's centre changes only where t is expressed, never the motion flow.
     loss_spec = config.grid
@@ -182,15 +184,19 @@ def _train(
             dbatch = distill_batch(source, step, config.distill, **draw)
             batch = (dbatch.g1, dbatch.g2, dbatch.occ_1, dbatch.occ_2)
         else:
-            batch = source.batch(
+            batch = batches.batch(
                 step, with_proxy=in_proxy, with_teacher=config.teacher.enabled, **draw
             )
         g1, g2, occ1, occ2 = (t.to(dev) for t in batch[:4])
         g1b, g2b = blur_layers(g1, sigma), blur_layers(g2, sigma)
         net.train()
         with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=use_bf16):
-            flows_fw = net(g1b, g2b)
-            flows_bw = net(g2b, g1b)
+            # both directions in one pass of 2B pairs: the same flows as two passes (the
+            # network has no batch statistics), at a better use of the cores
+            flows = net(torch.cat([g1b, g2b]), torch.cat([g2b, g1b]))
+        n_fw = g1b.shape[0]
+        flows_fw = [f[:n_fw] for f in flows]
+        flows_bw = [f[n_fw:] for f in flows]
         if use_bf16:
             flows_fw = [f.float() for f in flows_fw]
             flows_bw = [f.float() for f in flows_bw]
@@ -273,6 +279,28 @@ def _train(
     return TrainSummary(
         out_dir, end - start, total, final, last_terms, initial_sha, parameter_sha256(model)
     )
+
+
+def _batches_for(config: TrainConfig, source, info, *, from_config: bool):
+    """Where the steps' batches come from: the precomputed sample store when
+    ``data.precompute_samples_per_pair`` is set (built by the main rank first, then
+    opened by every rank), else the pair source itself. Worker processes rebuild the
+    source from the config, so a caller's own source is precomputed in this process."""
+    k = config.data.precompute_samples_per_pair
+    if k == 0 or config.distill.enabled or not isinstance(source, PairSource):
+        return source
+    import os
+
+    from flowcore.train.store import build_store
+
+    workers = (os.cpu_count() or 1) if from_config else 1
+    store = None
+    if info.is_main:
+        store = build_store(config, samples_per_pair=k, source=source, workers=workers)
+    barrier(info)
+    if store is None:
+        store = build_store(config, samples_per_pair=k, source=source, progress=False)
+    return store
 
 
 @dataclass(frozen=True)
