@@ -333,8 +333,16 @@ class RunConfig:
     # resumed run ignores it. Relative paths are relative to the working directory;
     # "default" is the shipped network.
     init_checkpoint: str | None = None
+    # Run both directions (g1 -> g2 and g2 -> g1) as one network pass of 2B pairs (the
+    # same flows: the network has no batch statistics); false = two passes of B, the step
+    # as it was before (`flowviz bench train`'s reference).
+    directions_in_one_pass: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.directions_in_one_pass, bool):
+            raise ValueError(
+                f"run.directions_in_one_pass must be a bool, got {self.directions_in_one_pass!r}"
+            )
         if self.bf16 not in ("auto", "on", "off"):
             raise ValueError(f"run.bf16 must be auto, on or off, got {self.bf16!r}")
         check_int("run.seed", self.seed, lo=0, hi=MAX_SEED)

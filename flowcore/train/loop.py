@@ -193,10 +193,14 @@ def _train(
         with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=use_bf16):
             # both directions in one pass of 2B pairs: the same flows as two passes (the
             # network has no batch statistics), at a better use of the cores
-            flows = net(torch.cat([g1b, g2b]), torch.cat([g2b, g1b]))
-        n_fw = g1b.shape[0]
-        flows_fw = [f[:n_fw] for f in flows]
-        flows_bw = [f[n_fw:] for f in flows]
+            if config.run.directions_in_one_pass:
+                flows = net(torch.cat([g1b, g2b]), torch.cat([g2b, g1b]))
+                n_fw = g1b.shape[0]
+                flows_fw = [f[:n_fw] for f in flows]
+                flows_bw = [f[n_fw:] for f in flows]
+            else:
+                flows_fw = net(g1b, g2b)
+                flows_bw = net(g2b, g1b)
         if use_bf16:
             flows_fw = [f.float() for f in flows_fw]
             flows_bw = [f.float() for f in flows_bw]

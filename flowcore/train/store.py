@@ -167,17 +167,25 @@ def _fill(root: Path, source: PairSource, positions, seed: int, with_teacher: bo
     return records
 
 
-def _worker(args) -> list:
-    root, config, positions, seed, with_teacher, shapes = args
+_WORKER_SOURCE: PairSource | None = None
+
+
+def _init_worker(config) -> None:
+    """One source per worker process (opening the sequences is not free)."""
+    global _WORKER_SOURCE
     torch.set_num_threads(1)
-    source = PairSource(
+    _WORKER_SOURCE = PairSource(
         config.data,
         config.grid,
         augment=config.augment,
         proxy=config.proxy,
         teacher=config.teacher,
     )
-    return _fill(Path(root), source, positions, seed, with_teacher, shapes)
+
+
+def _worker(args) -> list:
+    root, positions, seed, with_teacher, shapes = args
+    return _fill(Path(root), _WORKER_SOURCE, positions, seed, with_teacher, shapes)
 
 
 def build_store(
@@ -233,7 +241,10 @@ def build_store(
                 f"into {final} with {workers} worker(s)",
                 file=sys.stderr,
             )
-        chunks = [range(i, min(n, i + 64)) for i in range(0, n, 64)]
+        # samples in pair order, so that a chunk's consecutive samples share their scans
+        # (the source keeps the last scans loaded); each is still written at its index
+        order = sorted(range(n), key=lambda s: src.draw(s, config.run.seed)[0])
+        chunks = [order[i : i + 32] for i in range(0, n, 32)]
         records: list = []
         if workers == 1:
             bar = _bar(len(chunks), progress)
@@ -244,8 +255,9 @@ def build_store(
         else:
             import multiprocessing as mp
 
-            jobs = [(str(tmp), config, c, config.run.seed, with_teacher, shapes) for c in chunks]
-            with mp.get_context("spawn").Pool(workers) as pool:
+            jobs = [(str(tmp), c, config.run.seed, with_teacher, shapes) for c in chunks]
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(workers, initializer=_init_worker, initargs=(config,)) as pool:
                 bar = _bar(len(chunks), progress)
                 for r in pool.imap_unordered(_worker, jobs):
                     records += r

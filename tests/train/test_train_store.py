@@ -139,3 +139,26 @@ def test_a_run_with_the_store_trains_on_its_samples(tmp_path, monkeypatch):
     assert len(log) == 3 and all(np.isfinite(r["loss"]) for r in log)
     train(stored, tmp_path / "b", steps=1, progress=False, source=src)
     assert calls["n"] == 20  # a second run reuses the finished store
+
+
+def test_both_directions_in_one_pass_give_the_two_passes_step(tmp_path):
+    """One pass of 2B pairs is the two passes of B: same losses, same weights after a step."""
+    import torch as _torch
+
+    from flowcore.train.checkpoint import load_checkpoint
+
+    cfg = _config(crop=64)
+    runs = {}
+    for one_pass in (True, False):
+        c = dataclasses.replace(
+            cfg, run=dataclasses.replace(cfg.run, directions_in_one_pass=one_pass)
+        )
+        out = tmp_path / str(one_pass)
+        s = train(c, out, steps=1, progress=False, source=_source(c))
+        log = json.loads((out / "train_log.jsonl").read_text().splitlines()[0])
+        runs[one_pass] = (log, load_checkpoint(s.final_checkpoint).model_state)
+    (la, wa), (lb, wb) = runs[True], runs[False]
+    for k in ("loss", "data", "spatial"):
+        assert la[k] == pytest.approx(lb[k], rel=1e-4, abs=1e-6)
+    for name in wa:
+        _torch.testing.assert_close(wa[name], wb[name], rtol=1e-4, atol=1e-6)
