@@ -65,3 +65,38 @@ def test_the_sequence_check_is_cached(toy, tmp_path):
     assert cache.is_file()
     again = sequence_disagreements_m(lambda i: 1 / 0, poses_bad, SPEC, cache=cache)
     np.testing.assert_array_equal(again, d)  # read back, no image computed
+
+
+def test_a_training_pair_whose_odometry_fails_the_check_gets_no_teacher_label(
+    tmp_path, monkeypatch
+):
+    """PairSource zeroes the teacher's confidence on a pair whose odometry disagrees with
+    the grids (here the odometry is made to stand still), and keeps it elsewhere."""
+    import dataclasses
+
+    from flowcore.train.config import TeacherTrainConfig, load_train_config
+    from flowcore.train.data import PairSource
+
+    monkeypatch.setenv("FLOWVIZ_CACHE", str(tmp_path / "cache"))
+    cfg = load_train_config(Path(__file__).parents[1] / "train" / "tiny.yaml")
+    cfg = dataclasses.replace(
+        cfg,
+        teacher=TeacherTrainConfig(enabled=True, margin_cells=8),
+        augment=dataclasses.replace(cfg.augment, enabled=False),
+        data=dataclasses.replace(cfg.data, crop_cells=64),
+    )
+    seq = ToySequence(4)
+    src = PairSource(cfg.data, cfg.grid, augment=cfg.augment, teacher=cfg.teacher, sequences=[seq])
+    true = seq.poses()
+    # pair (1, 2) a standstill, the other pairs' motions right
+    src._teacher_poses[0] = np.concatenate([true[:2], true[1:3]])
+    assert [src.teacher_trusted(0, i) for i in range(3)] == [True, False, True]
+    confs = {}
+    for pair in range(3):
+        _, aug, origin = src.draw(pair, 0)
+        out = src.sample(pair, aug, crop_origin=origin, with_teacher=True)
+        confs[src.pairs[pair][1]] = out[5]
+    assert confs[1].max() == 0.0
+    assert confs[0].max() > 0.0 and confs[2].max() > 0.0
+    off = dataclasses.replace(cfg.teacher, max_motion_disagreement_m=None)
+    assert PairSource(cfg.data, cfg.grid, teacher=off, sequences=[seq]).teacher_trusted(0, 1)
