@@ -53,6 +53,11 @@ class TeacherConfig:
     grow_cells: int = 1
     # a mover claims the small tall objects it touches (at most 3x its size, or 150 cells)
     claim_objects: bool = False
+    # a tall cell where DIS departs from the ego motion by more than residual_cells, but
+    # which no evidence test explained, is doubted (confidence 0) instead of labelled
+    # static: measured on twin 08 (every 11th pair of 0-100), it takes 62 % of the wrong
+    # "confident static" labels off moving cells for 1.3 % of the static ones
+    doubt_tall_residual: bool = True
 
     def __post_init__(self) -> None:
         for name in (
@@ -72,6 +77,9 @@ class TeacherConfig:
                 or v < 0
             ):
                 raise ValueError(f"teacher.{name} must be a finite number >= 0, got {v!r}")
+        for name in ("unexplained", "claim_objects", "doubt_tall_residual"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"teacher.{name} must be a bool, got {getattr(self, name)!r}")
         if self.mover_flow not in ("median", "dis"):
             raise ValueError(f"teacher.mover_flow must be median or dis, got {self.mover_flow!r}")
         g = self.grow_cells
@@ -202,6 +210,8 @@ def teacher_flow(
     flow = ego.copy()
     conf = np.where(occ_a, 1.0, 0.0).astype(np.float32)
     conf[grown] = 0.0  # candidates stay uncertain unless a mover explains them
+    if config.doubt_tall_residual:
+        conf[tall & (r_norm > config.residual_cells)] = 0.0
     moving = np.zeros(occ_a.shape, dtype=bool)
     n_movers = 0
     if n:

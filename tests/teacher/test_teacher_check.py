@@ -100,3 +100,24 @@ def test_a_training_pair_whose_odometry_fails_the_check_gets_no_teacher_label(
     assert confs[0].max() > 0.0 and confs[2].max() > 0.0
     off = dataclasses.replace(cfg.teacher, max_motion_disagreement_m=None)
     assert PairSource(cfg.data, cfg.grid, teacher=off, sequences=[seq]).teacher_trusted(0, 1)
+
+
+def test_a_tall_cell_whose_residual_no_evidence_explains_is_doubted():
+    """DIS says a tall block moved 3 cells, the heights say it did not (the ego motion,
+    zero here, explains them): with ``doubt_tall_residual`` the block gets confidence 0
+    (neither static nor moving is trusted), without it the static label of confidence 1."""
+    from flowcore.teacher.flow import TeacherConfig, teacher_flow
+
+    a = np.zeros((64, 64), np.uint8)
+    a[20:30, 20:30] = 200
+    ego = np.zeros((2, 64, 64), np.float32)
+    dis_ab = np.zeros_like(ego)
+    dis_ab[0, 20:30, 20:30] = 3.0
+    dis_ba = -dis_ab
+    on = teacher_flow(a, a.copy(), ego, dis_ab, dis_ba, TeacherConfig())
+    off = teacher_flow(a, a.copy(), ego, dis_ab, dis_ba, TeacherConfig(doubt_tall_residual=False))
+    assert on.confidence[20:30, 20:30].max() == 0.0
+    assert off.confidence[20:30, 20:30].min() == 1.0
+    np.testing.assert_array_equal(on.flow, off.flow)  # the flow itself is the same
+    with pytest.raises(ValueError, match="doubt_tall_residual"):
+        TeacherConfig(doubt_tall_residual="yes")
