@@ -15,6 +15,9 @@ import json
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numpy as np
+
+from flowcore.bench.extract import MIN_GT_PIXELS, level_scores
 from flowcore.camera import CameraExtractConfig
 from flowcore.camera.extract import DEFAULT_THRESHOLD_PX
 from flowcore.camera.pair import camera_gt_of, extract_camera_pair
@@ -52,6 +55,14 @@ def camera_extraction(
             config = CameraExtractConfig(inlier_threshold_px=DEFAULT_THRESHOLD_PX[flow])
             pair = extract_camera_pair(f1, f2, arrays.pair_flow(), gt, depth=depth, config=config)
             record = {**pair.record(), "image": pair.image_record()}
+            if gt is not None:  # the levels against the twin's movers, as bench extract counts
+                record["gt_scores"] = level_scores(
+                    pair.extraction,
+                    gt.instance_id,
+                    gt.moving_mask == 0,
+                    np.isfinite(np.asarray(gt.flow)).all(0),
+                    min_gt=MIN_GT_PIXELS,
+                )
             made["v"] = (record, encode_png(levels_to_rgb(pair.extraction)))
         return made["v"]
 

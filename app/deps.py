@@ -31,7 +31,14 @@ FrameParam = Annotated[int, Path(ge=0, le=10_000_000, description="frame index")
 ViewParam = Annotated[
     str, Path(min_length=1, max_length=64, description="view name (see /api/sequences/{seq})")
 ]
-LegendParam = Annotated[str, Path(min_length=1, max_length=32, description="legend name: flow")]
+LegendParam = Annotated[
+    str,
+    Path(
+        min_length=1,
+        max_length=32,
+        description="legend name: flow (the colour wheel), flow_magnitude, mask or a grid layer (colour bars)",
+    ),
+]
 
 
 @dataclass(frozen=True)

@@ -60,12 +60,16 @@ class FinetuneJob:
     model_version_after: int | None = None
     created_s: float = field(default_factory=time.time)
     finished_s: float | None = None
+    # what runs now and how far into the current step it is (0..1): progress moves from
+    # the first phase on, not only when a whole step is done (app.finetune)
+    phase: str | None = None
+    step_fraction: float = 0.0
 
     @property
     def progress(self) -> float:
         if self.state in ("done", "discarded"):
             return 1.0
-        return self.steps_done / self.settings.steps
+        return min((self.steps_done + self.step_fraction) / self.settings.steps, 1.0)
 
     @property
     def finished(self) -> bool:

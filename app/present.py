@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from app.schemas import (
+    BoxDropOut,
     BoxOut,
     JobOut,
     ResultOut,
@@ -15,10 +16,32 @@ from app.schemas import (
     matrix,
 )
 from app.trajectory import Track
-from app.views import available_views
+from app.views import available_views, view_info
 from flowcore.conventions import yaw_of
+from flowcore.eval.propagation import box_support
 from flowcore.frame import Boxes
 from flowcore.pipeline import PairResult
+
+NUMBERS_LOSSES = (
+    "the objective's terms on the full-resolution (up-sampled) flow of the whole grid, one "
+    "level with weight 1, in eval mode (flowcore.losses.analyse_pair)"
+)
+
+
+def finetune_terms_definition(pipeline) -> str:
+    """What a finetune job's ``terms_before`` / ``terms_after`` are for ``pipeline``."""
+    w = pipeline.loss_config.pyramid_weights
+    tiles = (
+        f", over {pipeline.tile_cells}-cell tiles each with its own rigid fit"
+        if pipeline.tile_cells is not None
+        else ""
+    )
+    return (
+        f"the training objective (flowcore.losses.compute_losses): each term summed over the "
+        f"network's {len(w)} pyramid levels weighted {', '.join(f'{x:g}' for x in w)} "
+        f"(sum {sum(w):g}){tiles}, in train mode; so it is about {sum(w):g} x the Numbers "
+        f"panel's losses, which are {NUMBERS_LOSSES}"
+    )
 
 
 def result_out(
@@ -28,6 +51,7 @@ def result_out(
     model_version: int,
     reference_T: np.ndarray | None,
     reference_note: str | None = None,
+    loss_config=None,
 ) -> ResultOut:
     T = result.T_2_from_1
     return ResultOut(
@@ -45,6 +69,14 @@ def result_out(
         metrics=finite_dict(result.metrics),
         timings_ms=finite_dict(result.timings_ms),
         views=available_views(result),
+        view_notes={
+            k: v["note"]
+            for k, v in view_info(result.spec, loss_config).items()
+            if "note" in v and k in result.views()
+        }
+        if loss_config is not None
+        else {},
+        losses_definition=NUMBERS_LOSSES,
         model_version=model_version,
     )
 
@@ -62,6 +94,48 @@ def boxes_out(boxes: Boxes) -> list[BoxOut]:
     ]
 
 
+def box_drops(result: PairResult) -> tuple[list[BoxDropOut], list[BoxDropOut]]:
+    """(dropped, notes): frame i-1's boxes that were not propagated (centre off the grid),
+    and the propagated ones that moved on weak support (no occupied cell, no cell)."""
+    boxes, spec = result.boxes_last, result.spec
+    sup = box_support(boxes, result.occupancy_1, spec)
+    half = spec.extent_m / 2
+    dropped, notes = [], []
+    for k in range(len(boxes)):
+        c = [finite(v) for v in boxes.centre_lidar[k]]
+        common = {
+            "track_id": int(boxes.track_id[k]),
+            "cls": str(boxes.cls[k]),
+            "centre_lidar": c,
+            "cells": int(sup.cells[k]),
+            "occupied_cells": int(sup.occupied[k]),
+        }
+        x, y = float(boxes.centre_lidar[k, 0]), float(boxes.centre_lidar[k, 1])
+        if not sup.on_grid[k]:
+            dropped.append(
+                BoxDropOut(
+                    **common,
+                    reason="off_grid",
+                    detail=f"centre at x {x:.1f} m, y {y:.1f} m is off the grid "
+                    f"(|x|, |y| < {half:g} m): no flow there to move it",
+                )
+            )
+        elif sup.cells[k] == 0:
+            notes.append(
+                BoxDropOut(**common, reason="no_cell", detail="no cell under the box: not moved")
+            )
+        elif sup.occupied[k] == 0:
+            notes.append(
+                BoxDropOut(
+                    **common,
+                    reason="no_occupied_cell",
+                    detail=f"no reflection in its {int(sup.cells[k])} cells: moved by the "
+                    "mean flow of its empty cells",
+                )
+            )
+    return dropped, notes
+
+
 def track_out(track: Track) -> TrackOut:
     return TrackOut(
         frames=[int(i) for i in track.frames],
@@ -70,7 +144,7 @@ def track_out(track: Track) -> TrackOut:
     )
 
 
-def job_out(job) -> JobOut:
+def job_out(job, *, terms_definition: str = "") -> JobOut:
     return JobOut(
         id=job.id,
         state=job.state,
@@ -89,4 +163,6 @@ def job_out(job) -> JobOut:
         error=job.error,
         model_version_before=job.model_version_before,
         model_version_after=job.model_version_after,
+        phase=getattr(job, "phase", None),
+        terms_definition=terms_definition,
     )

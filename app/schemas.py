@@ -134,6 +134,16 @@ class ResultOut(BaseModel):
     metrics: dict[str, float | None]
     timings_ms: dict[str, float | None]
     views: list[str]
+    view_notes: dict[str, str] = Field(
+        default_factory=dict,
+        description="view name -> why the view shows no information (the occlusion mask "
+        "with occlusion off: 1 everywhere)",
+    )
+    losses_definition: str = Field(
+        default="",
+        description="what ``losses`` are: the objective's terms on the full-resolution flow "
+        "of the whole grid, one level, weight 1 (not the finetune job's training objective)",
+    )
     model_version: int
 
 
@@ -145,6 +155,16 @@ class BoxOut(BaseModel):
     cls: str
 
 
+class BoxDropOut(BaseModel):
+    track_id: int
+    cls: str
+    centre_lidar: list[float | None] = Field(description="frame i-1's lidar frame, metres")
+    reason: Literal["off_grid", "no_occupied_cell", "no_cell"]
+    detail: str
+    cells: int = Field(description="grid cells under the box's footprint")
+    occupied_cells: int = Field(description="of them, cells holding reflections")
+
+
 class BoxesOut(BaseModel):
     seq: str
     frame: int
@@ -152,6 +172,15 @@ class BoxesOut(BaseModel):
     current: list[BoxOut] = Field(description="frame i's labels, in frame i's lidar frame (red)")
     propagated: list[BoxOut] = Field(
         description="frame i-1's boxes moved by the flow, in frame i's lidar frame (green)"
+    )
+    dropped: list[BoxDropOut] = Field(
+        default_factory=list,
+        description="frame i-1's boxes NOT propagated, each with the reason (off the grid)",
+    )
+    notes: list[BoxDropOut] = Field(
+        default_factory=list,
+        description="propagated boxes moved on weak support (no occupied cell in the box: "
+        "the mean flow of its empty cells; or no cell of the grid at all: not moved)",
     )
 
 
@@ -239,6 +268,16 @@ class JobOut(BaseModel):
     error: str | None
     model_version_before: int | None
     model_version_after: int | None
+    phase: str | None = Field(
+        default=None,
+        description="what the job does now (preparing, loss before, step k: forward / "
+        "backward / loss after); progress counts the phases, so it moves from the first",
+    )
+    terms_definition: str = Field(
+        default="",
+        description="what terms_before / terms_after are: the training objective (pyramid "
+        "levels weighted by pyramid_weights, over the tiles) - not the Numbers' losses",
+    )
 
 
 class SaveRequest(Strict):
@@ -309,6 +348,30 @@ class ExtractLevelOut(BaseModel):
     gt_static_fraction: float | None
 
 
+class ExtractGtLevelOut(BaseModel):
+    level: int
+    target: int | None = Field(description="0 static world (level 0), agent id, or null")
+    iou: float = Field(description="IoU with the target's cells (pixels)")
+    recall: float = Field(description="share of the target's cells (pixels) in the level")
+    matched: bool | None = Field(description="IoU >= 0.5 with a counted mover (level 0: null)")
+
+
+class ExtractGtScoresOut(BaseModel):
+    """The levels against the twin's ground truth, counted as ``flowviz bench extract``
+    counts them (flowcore.bench.extract.level_scores)."""
+
+    levels: list[ExtractGtLevelOut]
+    n_movers: int = Field(description="ground-truth movers of at least min_gt cells (pixels)")
+    n_matched: int
+    recall_at_0_5: float | None = Field(alias="recall_at_0.5", serialization_alias="recall_at_0.5")
+    min_gt: int
+
+    model_config = ConfigDict(populate_by_name=True)
+
+
+GT_SCORES_DOC = "the levels against ground truth (the twin only; null elsewhere)"
+
+
 class ExtractOut(BaseModel):
     seq: str
     frame: int
@@ -324,6 +387,7 @@ class ExtractOut(BaseModel):
     n_weighted_cells: int
     n_unexplained_cells: int
     mask_url: str = Field(description="PNG of the levels in their colours (frame 1's grid)")
+    gt_scores: ExtractGtScoresOut | None = Field(default=None, description=GT_SCORES_DOC)
 
 
 class CameraExtractMotionOut(BaseModel):
@@ -390,6 +454,18 @@ class CameraExtractOut(BaseModel):
     n_unexplained_cells: int
     mask_url: str = Field(description="PNG of the levels in their colours (frame i-1's pixels)")
     image: CameraImageOut
+    gt_scores: ExtractGtScoresOut | None = Field(default=None, description=GT_SCORES_DOC)
+
+
+class LegendOut(BaseModel):
+    grid: dict = Field(description="extent_m, cell_m, cells per side and the orientation")
+    flow_full_scale_cells: float
+    flow_full_scale_m_per_frame: float
+    views: dict[str, dict] = Field(
+        description="per view: kind, caption, legend (its colour bar PNG), unit, min, max, "
+        "ticks (pos 0..1, value), masks' zero / one meaning, note"
+    )
+    viewer_points: dict[str, dict] = Field(description="the 3D viewer's point colourings")
 
 
 class ErrorOut(BaseModel):

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from flowcore.eval.flow_metrics import flow_errors, moving_iou
-from flowcore.eval.propagation import propagate_boxes, tracking_iou
+from flowcore.eval.propagation import boxes_on_grid, propagate_boxes, tracking_iou
 from flowcore.eval.trajectory import se2_to_se3
 from flowcore.frame import Boxes, Frame
 from flowcore.grid import GridConfig, GridMap, compute_grid, normalise_layers
@@ -234,9 +234,12 @@ class FlowPipeline:
         occ = occ1[0, 0].cpu().numpy() > 0
         yaw = float(np.arctan2(R[1, 0], R[0, 0]))
         # only boxes whose centre lies on the grid can be moved by its flow (labels reach 80 m)
-        _, _, on_grid = self.spec.xy_to_index(frame_1.boxes.centre_lidar[:, :2])
         boxes_prop = propagate_boxes(
-            frame_1.boxes.select(on_grid), flow_fw, occ, self.spec, yaw_delta_rad=yaw
+            frame_1.boxes.select(boxes_on_grid(frame_1.boxes, self.spec)),
+            flow_fw,
+            occ,
+            self.spec,
+            yaw_delta_rad=yaw,
         )
         metrics: dict[str, float | None] = {}
         iou, _ = tracking_iou(boxes_prop, frame_2.boxes)

@@ -44,11 +44,13 @@ from app.schemas import (
     ExtractRequest,
 )
 from app.state import AppState
+from flowcore.bench.extract import MIN_GT_CELLS, level_scores
 from flowcore.extract import extract_motions, levels_to_rgb
 from flowcore.extract.evaluate import score_pair
 from flowcore.extract.flows import flow_from_result
 from flowcore.extract.render import level_map_in_frame_2
 from flowcore.extract.report import extraction_record
+from flowcore.grid.gt import rasterise_gt
 from flowcore.viz import encode_png
 
 router = APIRouter(tags=["extract"])
@@ -87,6 +89,11 @@ def _compute(state: AppState, entry: CachedPair, seq: str, frame: int, flow, cel
     ex = extract_motions(pf.flow_cells, pf.weights, r.spec, depth=depth)
     scores = score_pair(ex, f1, f2, r.spec) if f1.gt is not None else None
     record = extraction_record(ex, scores, r.spec)
+    if f1.gt is not None:
+        gt = rasterise_gt(f1, f2, r.spec)
+        record["gt_scores"] = level_scores(
+            ex, gt.instance_id, gt.moving_mask <= 0.5, gt.valid > 0, min_gt=MIN_GT_CELLS
+        )
     return record, encode_png(levels_to_rgb(ex)), level_map_in_frame_2(ex, r.spec)
 
 

@@ -8,7 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Path
 
 from app.deps import StateDep
-from app.present import job_out
+from app.present import finetune_terms_definition, job_out
 from app.schemas import ErrorOut, FinetuneRequest, FinetuneSettingsBody, FinetuneSettingsOut, JobOut
 
 router = APIRouter(tags=["finetune"])
@@ -37,14 +37,15 @@ def start_finetune(body: FinetuneRequest, state: StateDep) -> JobOut:
     except ValueError as exc:
         raise HTTPException(422, str(exc)) from None
     job = state.start_finetune(seq=body.seq, frame=body.frame, settings=settings)
-    return job_out(job)
+    return job_out(job, terms_definition=finetune_terms_definition(state.pipeline()))
 
 
 @router.get("/api/jobs", response_model=list[JobOut])
 def list_jobs(state: StateDep) -> list[JobOut]:
     with state.lock:
         ids = [j.id for j in state.jobs.all()]
-    return [job_out(j) for j in (state.job(i) for i in ids) if j is not None]
+    d = finetune_terms_definition(state.pipeline())
+    return [job_out(j, terms_definition=d) for j in (state.job(i) for i in ids) if j is not None]
 
 
 @router.get("/api/jobs/{job_id}", response_model=JobOut, responses={404: {"model": ErrorOut}})
@@ -52,7 +53,7 @@ def get_job(job_id: JobId, state: StateDep) -> JobOut:
     job = state.job(job_id)
     if job is None:
         raise HTTPException(404, f"no finetune job {job_id!r}")
-    return job_out(job)
+    return job_out(job, terms_definition=finetune_terms_definition(state.pipeline()))
 
 
 @router.get("/api/finetune/settings", response_model=FinetuneSettingsOut)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Request, Response
 
 from app.deps import FrameDep, StateDep, ViewDep
-from app.present import boxes_out, result_out
+from app.present import box_drops, boxes_out, result_out
 from app.schemas import BoxesOut, ErrorOut, ResultOut
 from app.views import render_layer
 from flowcore.conventions import invert_se3
@@ -50,16 +50,20 @@ def frame_result(frame: FrameDep, state: StateDep) -> ResultOut:
         model_version=entry.key.model_version,
         reference_T=ref,
         reference_note=note,
+        loss_config=entry.key.loss_config,
     )
 
 
 @router.get("/api/sequences/{seq}/frames/{i}/boxes", response_model=BoxesOut, responses=ERRORS)
 def frame_boxes(frame: FrameDep, state: StateDep) -> BoxesOut:
     r = state.pair(frame.seq, frame.index).result
+    dropped, notes = box_drops(r)
     return BoxesOut(
         seq=frame.seq,
         frame=frame.index,
         last=boxes_out(r.boxes_last),
         current=boxes_out(r.boxes_current),
         propagated=boxes_out(r.boxes_propagated),
+        dropped=dropped,
+        notes=notes,
     )

@@ -63,6 +63,13 @@ async def trajectory(
         float,
         Query(ge=0.0, le=MAX_WAIT_S, description="seconds to wait for the job to finish"),
     ] = 0.0,
+    reference: Annotated[
+        bool,
+        Query(
+            description="include the reference track (false: null, for a client that "
+            "already has it: it never changes while the server runs)"
+        ),
+    ] = True,
 ) -> TrajectoryOut:
     job = None
     if compute_to is not None:
@@ -77,7 +84,7 @@ async def trajectory(
         frames=t.n_frames,
         frame="lidar_0",
         estimated=track_out(t.estimated),
-        reference=None if t.reference is None else track_out(t.reference),
+        reference=None if t.reference is None or not reference else track_out(t.reference),
         reference_note=t.reference_note,
         computed_now=0 if job is None else job.done,
         complete=t.complete,

@@ -415,4 +415,60 @@ def _empty(n_movers: int, why: str) -> dict:
     }
 
 
-__all__ = ["match_movers", "parse_frames", "run_extract_bench"]
+__all__ = ["level_scores", "match_movers", "parse_frames", "run_extract_bench"]
+
+
+def level_scores(ex, inst, moving, valid, *, min_gt: int) -> dict:
+    """An extraction's levels against the ground truth, as this benchmark counts them, for
+    one frame (the app's extraction panel): grid cells or image pixels alike.
+
+    Args:
+        ex: the levels (grid or camera extraction: ``ex[k].mask`` (H, W) bool, ``ex.weighted``).
+        inst: (H, W) int agent id (0 static world, < 0 none); moving, valid: (H, W) bool.
+        min_gt: the smallest mover counted (:data:`MIN_GT_CELLS`, :data:`MIN_GT_PIXELS`).
+
+    Returns:
+        ``levels``: per level ``iou`` and ``recall`` (the share of its target covered; level
+        0's target is the weighted static cells, a moving level's the agent it overlaps
+        best by IoU), ``target`` (0 static, agent id, None), ``matched`` (IoU >= 0.5 with a
+        counted mover); the frame's ``n_movers``, ``n_matched`` and ``recall_at_0.5``
+        (one-to-one matching, :func:`match_movers`), ``min_gt``.
+    """
+    ids, movers, small = _gt_movers(inst, moving, valid, min_gt)
+    static = valid & ~moving & ex.weighted
+    ego = ex[0].mask
+    inter0 = int((ego & static).sum())
+    levels = [
+        {
+            "level": 0,
+            "target": 0,
+            "iou": float(inter0 / max(int((ego | static).sum()), 1)),
+            "recall": float(inter0 / max(int(static.sum()), 1)),
+            "matched": None,
+        }
+    ]
+    n_ids = int(max(ids.max(), 0)) + 1
+    area = np.bincount(ids.ravel(), minlength=n_ids)
+    for lv in list(ex)[1:]:
+        inter = np.bincount(ids[lv.mask], minlength=n_ids)
+        inter[0] = 0
+        iou = inter / np.maximum(area + lv.mask.sum() - inter, 1)
+        k = int(np.argmax(iou))
+        hit = inter[k] > 0
+        levels.append(
+            {
+                "level": int(lv.index),
+                "target": k if hit else None,
+                "iou": float(iou[k]) if hit else 0.0,
+                "recall": float(inter[k] / max(area[k], 1)) if hit else 0.0,
+                "matched": bool(hit and iou[k] >= IOU_MATCH and k in movers),
+            }
+        )
+    n_matched, _, _ = match_movers([lv.mask for lv in list(ex)[1:]], ids, movers, small)
+    return {
+        "levels": levels,
+        "n_movers": len(movers),
+        "n_matched": n_matched,
+        "recall_at_0.5": n_matched / len(movers) if movers else None,
+        "min_gt": min_gt,
+    }

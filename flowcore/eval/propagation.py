@@ -79,6 +79,41 @@ def mean_flow_in_boxes(
     return BoxFlow(mean, n, occ_used)
 
 
+def boxes_on_grid(boxes: Boxes, spec: GridSpec) -> np.ndarray:
+    """(K,) bool: the boxes whose centre lies on the grid, the only ones the pipeline
+    propagates (KITTI labels reach 80 m, the grid 30 m)."""
+    _, _, inside = spec.xy_to_index(np.asarray(boxes.centre_lidar)[:, :2])
+    return inside
+
+
+@dataclass(frozen=True)
+class BoxSupport:
+    """Why each of K frame-1 boxes is or is not propagated, and on how many cells.
+
+    on_grid: (K,) bool (:func:`boxes_on_grid`); cells: (K,) footprint cells on the grid;
+    occupied: (K,) of them holding reflections (the cells whose flow moves the box).
+    """
+
+    on_grid: np.ndarray
+    cells: np.ndarray
+    occupied: np.ndarray
+
+
+def box_support(boxes: Boxes, occupancy: np.ndarray, spec: GridSpec) -> BoxSupport:
+    """:class:`BoxSupport` of ``boxes`` on (H, W) ``occupancy`` (> 0 = occupied), with the
+    footprint of :func:`mean_flow_in_boxes`."""
+    k = len(boxes)
+    cells, occupied = np.zeros(k, np.int64), np.zeros(k, np.int64)
+    for i in range(k):
+        rows, cols = box_footprint_cells(
+            boxes.centre_lidar[i, :2], boxes.size_lwh[i, 0], boxes.size_lwh[i, 1],
+            boxes.yaw_rad[i], spec,
+        )  # fmt: skip
+        cells[i] = len(rows)
+        occupied[i] = int((occupancy[rows, cols] > 0).sum())
+    return BoxSupport(boxes_on_grid(boxes, spec), cells, occupied)
+
+
 def propagate_boxes(
     boxes_1: Boxes,
     flow_2_from_1_cells: np.ndarray,

@@ -52,6 +52,7 @@ def finetune_pair(
     sigma_cells: float = 0.0,
     spike_factor: float = 10.0,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
+    on_phase: Callable[[int, str], None] | None = None,
 ) -> FinetuneReport:
     """Run ``steps`` optimiser steps of ``model`` on the pair (both directions, batch 1).
 
@@ -59,6 +60,8 @@ def finetune_pair(
     grid spec and the tiles, so that the pair is seen exactly as inference sees it: with
     ``pipeline.tile_cells`` set, the loss is over the batch of tiles (each with its own
     rigid fit, as in training on windows). The reported terms are then those of the tiles.
+    ``on_phase(step, name)`` is told what starts next (step 0: "loss before"; step k >= 1:
+    "forward + backward", then "loss after"), so a caller can show progress within a step.
     """
     if steps < 1:
         raise ValueError(f"steps must be >= 1, got {steps}")
@@ -90,12 +93,15 @@ def finetune_pair(
     was_training = model.training
     model.train()
     opt = torch.optim.Adam(model.parameters(), lr=lr)
+    phase = on_phase if on_phase is not None else (lambda step, name: None)
+    phase(0, "loss before")
     with torch.no_grad():
         before = _terms(loss())
     report = FinetuneReport(terms_before=before, terms_after=before)
     try:
         for k in range(steps):
             good = copy.deepcopy(model.state_dict())
+            phase(k + 1, "forward + backward")
             result = loss()
             opt.zero_grad(set_to_none=True)
             if torch.isfinite(result.total):
@@ -107,6 +113,7 @@ def finetune_pair(
                 grads_ok = False
             if grads_ok:
                 opt.step()
+            phase(k + 1, "loss after")
             with torch.no_grad():
                 after = _terms(loss())
             bad = None
