@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+import zlib
+
 import numpy as np
 
 from app.schemas import (
@@ -44,6 +47,21 @@ def finetune_terms_definition(pipeline) -> str:
     )
 
 
+def views_token(model_version: int, loss_config) -> str:
+    """What a pair's views depend on: the model and the loss settings, of the weights only
+    whether each is on (their size changes the losses, never the flow or the masks:
+    flowcore.losses.objective switches a term's gradient on w > 0, nothing else)."""
+    if loss_config is None:
+        return f"m{model_version}"
+    on = {
+        f.name: float(getattr(loss_config, f.name) > 0)
+        for f in dataclasses.fields(loss_config)
+        if f.name.startswith("w_")
+    }
+    key = repr(dataclasses.replace(loss_config, **on))
+    return f"m{model_version}-{zlib.crc32(key.encode()):08x}"
+
+
 def result_out(
     seq: str,
     result: PairResult,
@@ -76,6 +94,7 @@ def result_out(
         }
         if loss_config is not None
         else {},
+        views_token=views_token(model_version, loss_config),
         losses_definition=NUMBERS_LOSSES,
         model_version=model_version,
     )

@@ -139,6 +139,11 @@ class ResultOut(BaseModel):
         description="view name -> why the view shows no information (the occlusion mask "
         "with occlusion off: 1 everywhere)",
     )
+    views_token: str = Field(
+        default="",
+        description="changes exactly when the pair's views do (model version, loss settings "
+        "other than the weights' magnitudes): a client keeps images whose token it has",
+    )
     losses_definition: str = Field(
         default="",
         description="what ``losses`` are: the objective's terms on the full-resolution flow "
@@ -461,6 +466,7 @@ class LegendOut(BaseModel):
     grid: dict = Field(description="extent_m, cell_m, cells per side and the orientation")
     flow_full_scale_cells: float
     flow_full_scale_m_per_frame: float
+    camera_flow_full_scale_px: float
     views: dict[str, dict] = Field(
         description="per view: kind, caption, legend (its colour bar PNG), unit, min, max, "
         "ticks (pos 0..1, value), masks' zero / one meaning, note"

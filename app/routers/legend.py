@@ -9,6 +9,7 @@ from functools import lru_cache
 
 from fastapi import APIRouter, Response
 
+from app.camera import CAMERA_FLOW_FULL_SCALE_PX
 from app.deps import LegendDep, StateDep
 from app.schemas import ErrorOut, LegendOut
 from app.views import legend_png, view_info, viewer_point_legend
@@ -36,6 +37,7 @@ def legends(state: StateDep) -> LegendOut:
         },
         flow_full_scale_cells=FLOW_FULL_SCALE_CELLS,
         flow_full_scale_m_per_frame=FLOW_FULL_SCALE_CELLS * spec.cell_m,
+        camera_flow_full_scale_px=CAMERA_FLOW_FULL_SCALE_PX,
         views=view_info(spec, state.loss_config),
         viewer_points=viewer_point_legend(),
     )
