@@ -7,6 +7,12 @@ included) and for cached ones, against the targets of the app issue (300 ms and 
 this CPU), with where the time goes (the pipeline's own stage timings: grid, inference,
 analysis; loading the two scans; the viewer's redraw), and what the page's PNGs cost the
 first time they are asked for (they are cached with the result after that).
+
+Then, in Chromium (:mod:`app.bench_browser`, skipped with a note where Chromium is absent):
+the switch times a person feels, "click next until every image shows", uncached and
+cached, with the embedded viewer shown and hidden, under ``browser``; with
+``reference_page`` (``--reference-page DIR``, e.g. the main branch's ``static/``) the same
+runs on that version of the page, served by the same server, and the ratios.
 """
 
 from __future__ import annotations
@@ -35,7 +41,26 @@ def _median(xs: list[float]) -> float:
     return round(statistics.median(xs), 2) if xs else float("nan")
 
 
-def run(*, repeats: int = 7, seq: str = "09", with_viewer: bool = True) -> dict:
+def run(
+    *,
+    repeats: int = 7,
+    seq: str = "09",
+    with_viewer: bool = True,
+    browser: bool = True,
+    browser_frames: int = 4,
+    reference_page: str | None = None,
+) -> dict:
+    out = _run_server(repeats=repeats, seq=seq, with_viewer=with_viewer)
+    if browser:
+        from app.bench_browser import run_browser
+
+        out["browser"] = run_browser(seq=seq, frames=browser_frames, reference_page=reference_page)
+    else:
+        out["browser"] = {"skipped": "--no-browser: not measured"}
+    return out
+
+
+def _run_server(*, repeats: int, seq: str, with_viewer: bool) -> dict:
     t0 = time.perf_counter()
     print(f"bench app: opening twin {seq} and the model ...", file=sys.stderr)
     state = build_state(ServeConfig(seq=seq, prefetch_ahead=0))

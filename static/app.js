@@ -538,11 +538,22 @@ function setExtractFlows() {
   $("ex-cells-label").hidden = camera;
 }
 
+// Following the frame, the extraction runs once the frame's images are all shown and the
+// frame has stayed for EXTRACT_SETTLE_MS, never while playing: it must not slow the
+// next switch down (the server cannot stop an extraction once it runs).
+const EXTRACT_SETTLE_MS = 1000;
 let extractTimer = null;
 function scheduleExtract(frame) {
   clearTimeout(extractTimer);
-  // after the frame's images: the extraction must not slow the switch down
-  const wait = () => (ui.frame !== frame ? null : allShown(frame) ? runExtract() : (extractTimer = setTimeout(wait, 150)));
+  if (ui.playing) { $("ex-status").textContent = "paused while playing"; return; }
+  let since = null;
+  const wait = () => {
+    if (ui.frame !== frame || ui.playing) return;
+    if (!allShown(frame)) since = null;
+    else if (since === null) since = performance.now();
+    else if (performance.now() - since >= EXTRACT_SETTLE_MS) { runExtract(); return; }
+    extractTimer = setTimeout(wait, 150);
+  };
   extractTimer = setTimeout(wait, 150);
 }
 

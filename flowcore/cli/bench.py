@@ -42,6 +42,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--requests", type=int, default=None, help="load: REST requests (default 200)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    a = p.add_argument_group("app (the browser part: Chromium, app.bench_browser)")
+    a.add_argument(
+        "--no-browser", action="store_true", help="app: skip the browser-measured switches"
+    )
+    a.add_argument(
+        "--browser-frames",
+        type=int,
+        default=None,
+        help="app: uncached (then cached) switches per browser run (default 4)",
+    )
+    a.add_argument(
+        "--reference-page",
+        default=None,
+        help="app: a folder with another version of the page (e.g. the main branch's "
+        "static/), measured beside this one in the same run, with the ratios",
+    )
     g = p.add_argument_group("extract")
     g.add_argument("--seq", default=None, help="extract: sequence id (twin NN when no --data)")
     g.add_argument("--data", default=None, help="extract: KITTI root (needs ground truth)")
@@ -88,6 +104,18 @@ def run(args: argparse.Namespace) -> int:
         raise FlowvizError(f"--clients and --requests apply to bench load only, not {args.name}")
     else:
         kwargs = {} if args.repeats is None else {"repeats": args.repeats}
+    app_only = (args.no_browser, args.browser_frames is not None, args.reference_page is not None)
+    if args.name == "app":
+        kwargs["browser"] = not args.no_browser
+        if args.browser_frames is not None:
+            kwargs["browser_frames"] = args.browser_frames
+        if args.reference_page is not None:
+            kwargs["reference_page"] = args.reference_page
+    elif any(app_only):
+        raise FlowvizError(
+            f"--no-browser, --browser-frames and --reference-page apply to bench app only, "
+            f"not {args.name}"
+        )
     from flowcore.bench.env import with_environment
 
     result = with_environment(mod.run(**kwargs))

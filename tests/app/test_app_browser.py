@@ -154,6 +154,9 @@ def test_page_and_viewer_in_chromium(live):
                 timeout=60_000,
             )
             wait_images(page, views)
+            # the embedded viewer is optional (off by default: it costs the browser most)
+            assert page.locator("#viewer-section").is_hidden()
+            page.check("#viewer-toggle")
             page.frame_locator("#viewer").locator("canvas").first.wait_for(timeout=60_000)
             page.locator("#viewer").scroll_into_view_if_needed()
             page.wait_for_timeout(2000)
