@@ -17,7 +17,7 @@ import statistics
 import sys
 import time
 
-from app.bootstrap import build_state
+from app.bootstrap import build_services
 from app.config import ServeConfig
 from app.views import available_views
 
@@ -38,7 +38,8 @@ def _median(xs: list[float]) -> float:
 def run(*, repeats: int = 7, seq: str = "09", with_viewer: bool = True) -> dict:
     t0 = time.perf_counter()
     print(f"bench app: opening twin {seq} and the model ...", file=sys.stderr)
-    state = build_state(ServeConfig(seq=seq, prefetch_ahead=0))
+    services = build_services(ServeConfig(seq=seq, prefetch_ahead=0))
+    state = services.state
     setup_s = time.perf_counter() - t0
     n = len(state.sequence(seq))
     if n < 3:
@@ -56,7 +57,7 @@ def run(*, repeats: int = 7, seq: str = "09", with_viewer: bool = True) -> dict:
             # viser prints its banner on stdout, where --json promises one JSON object
             with contextlib.redirect_stdout(sys.stderr):
                 server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
-            viewer = Viewer(state, server, start_thread=False)
+            viewer = Viewer(services, server, start_thread=False)
         state.set_current(frame=warm)
         state.pair(seq, warm)  # warm-up: first-call allocations, thread pools
         if viewer is not None:
@@ -133,4 +134,4 @@ def run(*, repeats: int = 7, seq: str = "09", with_viewer: bool = True) -> dict:
         if server is not None:
             with contextlib.redirect_stdout(sys.stderr):  # its "Server stopped" line too
                 server.stop()
-        state.close()
+        services.close()

@@ -39,7 +39,7 @@ from concurrent.futures import ThreadPoolExecutor, wait
 
 import httpx
 
-from app.bootstrap import build_state
+from app.bootstrap import build_services
 from app.config import ServeConfig
 from app.model_store import ModelOrigin
 from app.server import AppServer
@@ -199,7 +199,7 @@ def _percentiles(ms: list[float]) -> dict[str, float | None]:
 
 def _make_state(config: ServeConfig, *, small: bool):
     if not small:
-        return build_state(config)
+        return build_services(config)
     from flowcore.grid.spec import GridSpec
     from flowcore.model import ModelConfig
     from flowcore.pipeline import FlowPipeline
@@ -207,7 +207,7 @@ def _make_state(config: ServeConfig, *, small: bool):
     pipeline = FlowPipeline.untrained(
         ModelConfig(width_mult=0.25), spec=GridSpec(extent_m=9.6, cell_m=0.15), seed=0
     )
-    return build_state(config, pipeline=pipeline, origin=ModelOrigin(None, untrained=True))
+    return build_services(config, pipeline=pipeline, origin=ModelOrigin(None, untrained=True))
 
 
 def run(
@@ -307,9 +307,10 @@ def _run(clients, requests, workers, finetune_steps, frames, seq, small, seed, d
     t_setup = time.perf_counter()
     print(f"bench load: opening twin {seq} and the model ...", file=sys.stderr)
     config = ServeConfig(seq=seq, host="127.0.0.1", port=_free_port(), viser_port=_free_port())
-    state = _make_state(config, small=small)
+    services = _make_state(config, small=small)
+    state = services.state
     n_frames = min(frames, len(state.sequence(seq)))
-    server = AppServer(state, config)
+    server = AppServer(services, config)
     ws_clients: list[_ViewerClient] = []
     sampler: _RssSampler | None = None
     try:

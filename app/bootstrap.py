@@ -18,6 +18,7 @@ from dataclasses import replace
 from app.catalogue import Catalogue, Opener, default_opener, normalise_seq_id
 from app.config import ServeConfig
 from app.model_store import ModelOrigin, ModelStore
+from app.services import Services
 from app.state import AppState
 from flowcore.camera.network import (
     CameraNetwork,
@@ -61,18 +62,18 @@ def load_camera_network(config: ServeConfig) -> CameraNetwork | None:
     return load_default_camera_network()  # a shipped file that does not load: an error
 
 
-FROM_CONFIG = object()  # build_state's camera_network default: load what config names
+FROM_CONFIG = object()  # build_services' camera_network default: load what config names
 
 
-def build_state(
+def build_services(
     config: ServeConfig,
     *,
     pipeline: FlowPipeline | None = None,
     origin: ModelOrigin | None = None,
     opener: Opener = default_opener,
     camera_network: CameraNetwork | None | object = FROM_CONFIG,
-) -> AppState:
-    """The state for ``config``; pass ``pipeline`` (and ``opener``) to serve something else
+) -> Services:
+    """The services around the state for ``config``; pass ``pipeline`` (and ``opener``) to serve something else
     (tests), ``camera_network`` (a network or None: none) to skip loading the configured one."""
     if pipeline is None:
         pipeline, origin = load_pipeline(config)
@@ -92,7 +93,7 @@ def build_state(
         max_save_mb=config.max_save_mb,
     )
     seq = normalise_seq_id(config.seq)  # Catalogue.for_serve always lists it
-    return AppState(
+    state = AppState(
         catalogue=catalogue,
         pipeline=pipeline,
         model_store=store,
@@ -100,3 +101,4 @@ def build_state(
         seq=seq,
         camera_network=camera_network,
     )
+    return Services.around(state)

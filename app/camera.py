@@ -36,21 +36,19 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 
 from app.cache import LruCache
 from app.config import CacheLimits
 from app.results import Renderings, result_nbytes
+from app.state import AppState, NoPair
 from flowcore.camera.flows import CameraPairFlow, camera_pair_flow
 from flowcore.camera.pair import camera_gt_of
 from flowcore.camera.static_mask import learned_static_mask, static_mask
 from flowcore.errors import FlowvizError
 from flowcore.viz import encode_png, flow_to_rgb, mask_to_rgb
-
-if TYPE_CHECKING:
-    from app.state import AppState
 
 CAMERA_VIEWS: tuple[str, ...] = ("image", "optical_flow", "reference_mask", "motion_mask")
 CameraFlow = Literal["model", "dis", "gt"]
@@ -114,6 +112,10 @@ class CameraStore:
         self._has_camera: dict[str, bool] = {}
 
     @property
+    def state(self) -> AppState:
+        return self._state
+
+    @property
     def has_network(self) -> bool:
         """Whether the server has a camera network (the flow ``model``)."""
         return self._state.camera_network is not None
@@ -156,8 +158,6 @@ class CameraStore:
         """The entry of frame ``index`` (pair (index-1, index)) with ``flow`` (None: the
         default); raises UnknownSequence, FrameOutOfRange, NoPair (frame 0), NoCamera or
         FlowvizError (flow model without a camera network)."""
-        from app.state import NoPair
-
         self._state.check_frame(seq, index)
         if index == 0:
             raise NoPair(

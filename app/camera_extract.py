@@ -13,16 +13,13 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
+from app.camera import CameraStore
 from flowcore.camera import CameraExtractConfig
 from flowcore.camera.extract import DEFAULT_THRESHOLD_PX
 from flowcore.camera.pair import camera_gt_of, extract_camera_pair
 from flowcore.extract import levels_to_rgb
 from flowcore.viz import encode_png
-
-if TYPE_CHECKING:
-    from app.state import AppState
 
 
 @dataclass(frozen=True)
@@ -35,12 +32,12 @@ class CameraExtractionViews:
 
 
 def camera_extraction(
-    state: AppState, seq: str, frame: int, *, flow: str, depth: int
+    store: CameraStore, seq: str, frame: int, *, flow: str, depth: int
 ) -> CameraExtractionViews:
     """The extraction of the pair (frame-1, frame). Raises like
     :meth:`app.camera.CameraStore.entry` and FlowvizError (gt flow off the twin, model flow
     without a camera network, no motion fits the pixels)."""
-    store = state.camera
+    state = store.state
     entry = store.entry(seq, frame, flow)
     made: dict = {}
 

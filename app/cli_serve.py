@@ -111,7 +111,7 @@ def _port(text: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.bootstrap import build_state
+    from app.bootstrap import build_services
     from app.catalogue import normalise_seq_id
     from app.server import serve
 
@@ -151,7 +151,6 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     print(f"flowviz serve: loading sequence {seq} and the model ...", file=sys.stderr)
-    state = build_state(
-        config
-    )  # FlowvizError (bad root, bad checkpoint, bad camera checkpoint) -> one-line message, exit 2
-    return serve(state, config)
+    # FlowvizError (bad root, bad checkpoint, bad camera checkpoint) -> one-line message, exit 2
+    services = build_services(config)
+    return serve(services, config)

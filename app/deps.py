@@ -1,4 +1,9 @@
-"""Typed dependencies: the shared state, and path parameters checked against what exists.
+"""Typed dependencies: the services, the plain state, and path parameters checked against
+what exists.
+
+Routes receive the services (:mod:`app.services`) and the state they are built around
+(``StateDep``, ``CameraDep``, ``FinetuneDep``), never build them: routes -> services ->
+plain state.
 
 A sequence id must match the id pattern (length-limited) and then be in the catalogue; a
 frame index must be an int in range; a view must be one of the fixed names. Only then does
@@ -12,17 +17,40 @@ from typing import Annotated
 
 from fastapi import Depends, HTTPException, Path, Request
 
-from app.camera import CAMERA_VIEWS
+from app.camera import CAMERA_VIEWS, CameraStore
 from app.catalogue import UnknownSequence
+from app.finetune import Finetuner
+from app.services import Services
 from app.state import AppState, FrameOutOfRange
 from app.views import LEGENDS, VIEW_NAMES
 
 
-def get_state(request: Request) -> AppState:
+def get_services(request: Request) -> Services:
     return request.app.state.flowviz
 
 
+ServicesDep = Annotated[Services, Depends(get_services)]
+
+
+def get_state(services: ServicesDep) -> AppState:
+    return services.state
+
+
 StateDep = Annotated[AppState, Depends(get_state)]
+
+
+def get_camera(services: ServicesDep) -> CameraStore:
+    return services.camera
+
+
+CameraDep = Annotated[CameraStore, Depends(get_camera)]
+
+
+def get_finetuner(services: ServicesDep) -> Finetuner:
+    return services.finetune
+
+
+FinetuneDep = Annotated[Finetuner, Depends(get_finetuner)]
 
 SeqParam = Annotated[
     str, Path(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_-]+$", description="sequence id")

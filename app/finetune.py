@@ -4,20 +4,51 @@ The copy is finetuned by :func:`flowcore.train.finetune.finetune_pair` (which ro
 step that goes NaN or spikes) while the served model keeps answering requests; when the job
 ends, the tuned copy is installed unless the model changed meanwhile (a Reset), in which
 case the job is "discarded". The loaded checkpoint file is never touched.
+
+:class:`Finetuner` is the service the routes and the viewer call; the job records live in
+the state (:meth:`app.state.AppState.create_job`, :meth:`~app.state.AppState.update_job`).
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
-from typing import TYPE_CHECKING
 
+from app.jobs import FinetuneJob, FinetuneSettings
+from app.state import AppState, NoPair
 from flowcore.train.finetune import finetune_pair
 
-if TYPE_CHECKING:
-    from app.state import AppState
-
 log = logging.getLogger("flowviz.app")
+
+
+class Finetuner:
+    """Starts finetune jobs on the state's model, one thread per job."""
+
+    def __init__(self, state: AppState):
+        self._state = state
+
+    def start(
+        self,
+        *,
+        seq: str | None = None,
+        frame: int | None = None,
+        settings: FinetuneSettings | None = None,
+    ) -> FinetuneJob:
+        """Queue K finetune steps on the pair ending at ``frame`` (default: the current one);
+        NoPair for frame 0, JobConflict while a job runs."""
+        state = self._state
+        cur = state.current
+        seq = cur.seq if seq is None else seq
+        frame = cur.frame if frame is None else frame
+        state.check_frame(seq, frame)
+        if frame == 0:
+            raise NoPair(f"frame 0 of sequence {seq!r} has no previous frame to finetune on")
+        job = state.create_job(seq, frame, settings)
+        threading.Thread(
+            target=run_finetune_job, args=(state, job.id), name=f"finetune-{job.id}", daemon=True
+        ).start()
+        return job
 
 
 def run_finetune_job(state: AppState, job_id: str) -> None:

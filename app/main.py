@@ -23,14 +23,14 @@ from app.routers import (
 )
 from app.routers.page import STATIC_DIR
 from app.security import GuardPolicy, RequestGuard
-from app.state import AppState
+from app.services import Services
 from flowcore import __version__
 
 
 def create_app(
-    state: AppState, *, viewer_port: int | None = None, policy: GuardPolicy | None = None
+    services: Services, *, viewer_port: int | None = None, policy: GuardPolicy | None = None
 ) -> FastAPI:
-    """The app; ``policy`` (default: from ``state.config``: its host, ``allow_hosts`` and
+    """The app around ``services``; ``policy`` (default: from the state's config: its host, ``allow_hosts`` and
     token) is the request guard of :mod:`app.security`."""
     app = FastAPI(
         title="flowviz",
@@ -38,8 +38,8 @@ def create_app(
         description="Self-supervised scene flow on lidar grid maps and camera images: views, "
         "results, loss weights, finetuning.",
     )
-    policy = policy or guard_policy(state.config)
-    app.state.flowviz = state
+    policy = policy or guard_policy(services.state.config)
+    app.state.flowviz = services
     app.state.viewer_port = viewer_port
     for r in (
         health,

@@ -3,7 +3,8 @@
 The next frame's result is computed (or taken from the cache) before the frame is shown,
 so both UIs always find it ready; the frames after it are handed to the prefetcher. If
 someone moves the frame while playing, playing continues from there. At the end it wraps
-to frame 1 (frame 0 has no pair).
+to frame 1 (frame 0 has no pair). The player listens to the state: a change that starts
+playing wakes it.
 """
 
 from __future__ import annotations
@@ -11,21 +12,26 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    from app.state import AppState
+from app.prefetch import Prefetcher
+from app.state import AppState, StateEvent
 
 log = logging.getLogger("flowviz.app")
 
 
 class Player:
-    def __init__(self, state: AppState):
+    def __init__(self, state: AppState, prefetcher: Prefetcher):
         self._state = state
+        self._prefetcher = prefetcher
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._start_lock = threading.Lock()
+        self._unsubscribe = state.subscribe(self._on_event)
+
+    def _on_event(self, event: StateEvent) -> None:
+        if event.kind == "current" and event.current.playing:
+            self.wake()
 
     def wake(self) -> None:
         with self._start_lock:
@@ -37,6 +43,7 @@ class Player:
         self._wake.set()
 
     def stop(self) -> None:
+        self._unsubscribe()
         self._stop.set()
         self._wake.set()
         if self._thread is not None and self._thread is not threading.current_thread():
@@ -56,7 +63,7 @@ class Player:
                 continue
             nxt = cur.frame + 1 if cur.frame + 1 < n else 1
             ahead = [(nxt + k - 1) % (n - 1) + 1 for k in range(1, state.config.prefetch_ahead + 1)]
-            state.prefetcher.want(cur.seq, ahead)
+            self._prefetcher.want(cur.seq, ahead)
             t0 = time.monotonic()
             try:
                 state.pair(cur.seq, nxt)

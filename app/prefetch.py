@@ -10,10 +10,8 @@ from __future__ import annotations
 
 import logging
 import threading
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    from app.state import AppState
+from app.state import AppState
 
 log = logging.getLogger("flowviz.app")
 

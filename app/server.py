@@ -18,7 +18,7 @@ import viser
 from app import viser_guard
 from app.config import ServeConfig
 from app.main import create_app, guard_policy
-from app.state import AppState
+from app.services import Services
 from app.viewer.viewer import Viewer
 
 log = logging.getLogger("flowviz.app")
@@ -26,8 +26,9 @@ GRACEFUL_SHUTDOWN_S = 2
 
 
 class AppServer:
-    def __init__(self, state: AppState, config: ServeConfig):
-        self.state = state
+    def __init__(self, services: Services, config: ServeConfig):
+        self.services = services
+        self.state = services.state
         self.config = config
         # The viewer's websocket is checked like the API (Host, Origin, token) when viser's
         # handshake can be reached (app.viser_guard); otherwise it is bound to loopback.
@@ -43,8 +44,8 @@ class AppServer:
                 "to 127.0.0.1 only",
                 viser.__version__,
             )
-        self.viewer = Viewer(state, self.viser)
-        self.app = create_app(state, viewer_port=self.viewer_port, policy=guard_policy(config))
+        self.viewer = Viewer(services, self.viser)
+        self.app = create_app(services, viewer_port=self.viewer_port, policy=guard_policy(config))
         self.uvicorn = uvicorn.Server(
             uvicorn.Config(
                 self.app,
@@ -97,11 +98,11 @@ class AppServer:
             self._thread.join(timeout=10.0)
         self.viewer.close()
         self.viser.stop()
-        self.state.close()
+        self.services.close()
 
 
-def serve(state: AppState, config: ServeConfig) -> int:
-    server = AppServer(state, config)
+def serve(services: Services, config: ServeConfig) -> int:
+    server = AppServer(services, config)
     page, viewer = server.urls
     print(f"flowviz: dashboard   {page}", file=sys.stderr)
     print(f"flowviz: 3D viewer   {viewer}", file=sys.stderr)

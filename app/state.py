@@ -8,8 +8,13 @@ requests never wait behind a computation. Two helpers sit outside it by design: 
 compute gate (one pipeline run at a time: two would only halve each other's speed on a
 small CPU) and per-entry locks for lazily rendered PNGs.
 
-Listeners (the viewer) get :class:`StateEvent` after the lock is released, in the thread
-that caused the change; they must hand long work to their own threads.
+Listeners (the viewer, the player, the page's change feed) get :class:`StateEvent` after
+the lock is released, in the thread that caused the change; they must hand long work to
+their own threads.
+
+This module is the bottom of the app's layering: routes -> services (:mod:`app.services`:
+the camera store, the player, the prefetcher, the finetuner) -> this plain state. It
+imports no service; services receive it and listen to it.
 """
 
 from __future__ import annotations
@@ -29,14 +34,10 @@ import numpy as np
 import torch
 
 from app.cache import CacheStats, LruCache
-from app.camera import CameraStore
 from app.catalogue import Catalogue
 from app.config import ServeConfig
-from app.finetune import run_finetune_job
 from app.jobs import FinetuneJob, FinetuneSettings, JobRegistry
 from app.model_store import ModelStore
-from app.player import Player
-from app.prefetch import Prefetcher
 from app.results import CachedPair, ResultKey
 from app.trajectory import Track, estimated_track, first_missing, reference_track
 from app.views import render_view
@@ -144,9 +145,6 @@ class AppState:
         n = len(catalogue.open(first))
         self._current = Current(first, 1 if n > 1 else 0, False, 5.0, 1)
         self._closed = threading.Event()
-        self.prefetcher = Prefetcher(self)
-        self.player = Player(self)
-        self.camera = CameraStore(self)  # camera views: their own cache, model-independent
 
     # -- listeners -----------------------------------------------------------------------
     def subscribe(self, listener: Callable[[StateEvent], None]) -> Callable[[], None]:
@@ -240,9 +238,6 @@ class AppState:
             ):
                 return cur
             self._current = Current(new_seq, new_frame, new_playing, new_fps, cur.version + 1)
-            started = new_playing and not cur.playing
-        if started:
-            self.player.wake()
         self._emit("current")
         return self._current
 
@@ -533,26 +528,12 @@ class AppState:
             prefix="tr",
         )
 
-    # -- finetune --------------------------------------------------------------------------------
-    def start_finetune(
-        self,
-        *,
-        seq: str | None = None,
-        frame: int | None = None,
-        settings: FinetuneSettings | None = None,
-    ) -> FinetuneJob:
-        """Queue K finetune steps on the pair ending at ``frame`` (default: the current one)."""
-        cur = self._current
-        seq = cur.seq if seq is None else seq
-        frame = cur.frame if frame is None else frame
-        self.check_frame(seq, frame)
-        if frame == 0:
-            raise NoPair(f"frame 0 of sequence {seq!r} has no previous frame to finetune on")
+    # -- finetune jobs (records; app.finetune runs them) ---------------------------------------
+    def create_job(self, seq: str, frame: int, settings: FinetuneSettings | None) -> FinetuneJob:
+        """Record a queued finetune job (``settings`` None: the current ones); JobConflict
+        while one runs."""
         with self.lock:
             job = self.jobs.create(seq, frame, settings or self._settings)
-        threading.Thread(
-            target=run_finetune_job, args=(self, job.id), name=f"finetune-{job.id}", daemon=True
-        ).start()
         self._emit("job", job_id=job.id)
         return self.job(job.id)
 
@@ -572,10 +553,10 @@ class AppState:
 
     # -- life cycle ------------------------------------------------------------------------------
     def close(self) -> None:
+        """Mark the state closed (long-polls return) and stop the work queue; the services'
+        threads are stopped by :meth:`app.services.Services.close`."""
         self._closed.set()
         self.work.close()
-        self.player.stop()
-        self.prefetcher.stop()
 
     @property
     def closed(self) -> bool:

@@ -18,7 +18,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Request, Response
 
 from app.camera import CameraFlow
-from app.deps import CameraViewDep, FrameDep, StateDep
+from app.deps import CameraDep, CameraViewDep, FrameDep, StateDep
 from app.schemas import ErrorOut
 
 router = APIRouter(tags=["camera"])
@@ -45,6 +45,7 @@ def camera_view_png(
     frame: FrameDep,
     view: CameraViewDep,
     state: StateDep,
+    camera: CameraDep,
     request: Request,
     flow: Annotated[
         CameraFlow | None,
@@ -56,12 +57,12 @@ def camera_view_png(
     ] = None,
 ) -> Response:
     # frame 0, no camera, model flow without a network: 4xx before the ETag
-    flow = state.camera.entry(frame.seq, frame.index, flow).key.flow
+    flow = camera.entry(frame.seq, frame.index, flow).key.flow
     net = state.camera_network if flow == "model" else None
     source = flow if net is None else f"model.{net.sha256[:12]}"  # a new network: a new tag
     etag = f'"{frame.seq}-{frame.index}-camera-{source}-{view}"'
     headers = {"ETag": etag, "Cache-Control": "no-cache"}
     if request.headers.get("if-none-match") == etag:
         return Response(status_code=304, headers=headers)
-    png = state.camera.view_png(frame.seq, frame.index, view, flow=flow)
+    png = camera.view_png(frame.seq, frame.index, view, flow=flow)
     return Response(png, media_type="image/png", headers=headers)

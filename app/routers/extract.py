@@ -30,9 +30,9 @@ from typing import Annotated, Literal
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Response
 
-from app.camera import NO_CAMERA_NETWORK
+from app.camera import NO_CAMERA_NETWORK, CameraStore
 from app.camera_extract import camera_extraction
-from app.deps import FrameDep, StateDep
+from app.deps import CameraDep, FrameDep, StateDep
 from app.results import CachedPair
 from app.schemas import (
     EXTRACT_MAX_DEPTH,
@@ -117,12 +117,12 @@ def mask_url(seq: str, frame: int, flow: str, cells: str | None, depth: int) -> 
     return f"{base}&modality=camera" if cells is None else f"{base}&cells={cells}"
 
 
-def _camera_flow(state: AppState, flow: str | None) -> str:
+def _camera_flow(camera: CameraStore, flow: str | None) -> str:
     """The camera flow asked for, or the default (model with a camera network, else dis);
     model without a camera network is a 422."""
-    if flow == "model" and not state.camera.has_network:
+    if flow == "model" and not camera.has_network:
         raise HTTPException(422, f"modality 'camera' with {NO_CAMERA_NETWORK}")
-    return flow or state.camera.default_flow
+    return flow or camera.default_flow
 
 
 @router.post(
@@ -132,7 +132,9 @@ def _camera_flow(state: AppState, flow: str | None) -> str:
     description="Recursive rigid-motion extraction of the pair (i-1, i): grid (scene flow "
     "of the grid maps) or camera (optical flow of image_2, five-point levels).",
 )
-def extract(body: ExtractRequest, state: StateDep) -> ExtractOut | CameraExtractOut:
+def extract(
+    body: ExtractRequest, state: StateDep, camera: CameraDep
+) -> ExtractOut | CameraExtractOut:
     cur = state.current
     seq = body.seq or cur.seq
     state.catalogue.entry(seq)  # unknown sequence: 404
@@ -144,11 +146,11 @@ def extract(body: ExtractRequest, state: StateDep) -> ExtractOut | CameraExtract
     state.check_frame(seq, frame)  # out of range: 404
     common = {"seq": seq, "frame": frame, "pair": (frame - 1, frame), "depth": body.depth}
     if body.modality == "camera":
-        flow = _camera_flow(state, body.flow)
+        flow = _camera_flow(camera, body.flow)
         views = state.work.run(
             "extract",
             seq,
-            lambda: camera_extraction(state, seq, frame, flow=flow, depth=body.depth),
+            lambda: camera_extraction(camera, seq, frame, flow=flow, depth=body.depth),
         )
         return CameraExtractOut(
             **common,
@@ -183,6 +185,7 @@ def extract(body: ExtractRequest, state: StateDep) -> ExtractOut | CameraExtract
 def extract_mask_png(
     frame: FrameDep,
     state: StateDep,
+    camera: CameraDep,
     depth: Annotated[int, Query(ge=1, le=EXTRACT_MAX_DEPTH)] = 2,
     flow: Annotated[
         ExtractFlow | None,
@@ -192,11 +195,11 @@ def extract_mask_png(
     modality: Annotated[Modality, Query()] = "grid",
 ) -> Response:
     if modality == "camera":
-        f = _camera_flow(state, flow)
+        f = _camera_flow(camera, flow)
         png = state.work.run(
             "extract",
             frame.seq,
-            lambda: camera_extraction(state, frame.seq, frame.index, flow=f, depth=depth).png,
+            lambda: camera_extraction(camera, frame.seq, frame.index, flow=f, depth=depth).png,
         )
     else:
         f = flow or "model"

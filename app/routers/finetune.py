@@ -7,7 +7,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Path
 
-from app.deps import StateDep
+from app.deps import FinetuneDep, StateDep
 from app.present import job_out
 from app.schemas import ErrorOut, FinetuneRequest, FinetuneSettingsBody, FinetuneSettingsOut, JobOut
 
@@ -24,7 +24,7 @@ JobId = Annotated[str, Path(min_length=1, max_length=24)]
     status_code=202,
     responses={404: {"model": ErrorOut}, 409: {"model": ErrorOut}, 422: {"model": ErrorOut}},
 )
-def start_finetune(body: FinetuneRequest, state: StateDep) -> JobOut:
+def start_finetune(body: FinetuneRequest, state: StateDep, finetuner: FinetuneDep) -> JobOut:
     if body.seq is not None:
         state.catalogue.entry(body.seq)
     overrides = {
@@ -36,7 +36,7 @@ def start_finetune(body: FinetuneRequest, state: StateDep) -> JobOut:
         settings = replace(state.finetune_settings, **overrides)
     except ValueError as exc:
         raise HTTPException(422, str(exc)) from None
-    job = state.start_finetune(seq=body.seq, frame=body.frame, settings=settings)
+    job = finetuner.start(seq=body.seq, frame=body.frame, settings=settings)
     return job_out(job)
 
 

@@ -17,7 +17,7 @@ router = APIRouter(tags=["health"])
 
 @router.get("/api/health", response_model=HealthOut)
 async def health(request: Request) -> HealthOut:
-    state = request.app.state.flowviz  # not StateDep: a sync dependency takes a worker thread
+    state = request.app.state.flowviz.state  # not StateDep: a sync dependency takes a worker thread
     return HealthOut(
         status="ok",
         version=__version__,

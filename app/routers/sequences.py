@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.camera import CAMERA_VIEWS
-from app.deps import SeqDep, StateDep
+from app.deps import CameraDep, SeqDep, StateDep
 from app.schemas import ErrorOut, SequenceDetail, SequenceSummary
 from app.views import FLOW_VIEWS, LAYER_VIEWS, LEGENDS, MASK_VIEWS
 
@@ -30,10 +30,10 @@ def list_sequences(state: StateDep) -> list[SequenceSummary]:
 @router.get(
     "/api/sequences/{seq}", response_model=SequenceDetail, responses={404: {"model": ErrorOut}}
 )
-def sequence_detail(seq: SeqDep, state: StateDep) -> SequenceDetail:
+def sequence_detail(seq: SeqDep, state: StateDep, camera: CameraDep) -> SequenceDetail:
     source = state.catalogue.entry(seq).source
     flows = [v for v in FLOW_VIEWS if v != "gt_flow" or source == "twin"]
-    camera = state.camera.has_camera(seq)
+    has_camera = camera.has_camera(seq)
     return SequenceDetail(
         seq=seq,
         source=source,
@@ -41,6 +41,6 @@ def sequence_detail(seq: SeqDep, state: StateDep) -> SequenceDetail:
         first_pair_frame=1,
         views=[*flows, *MASK_VIEWS, *LAYER_VIEWS],
         legends=sorted(LEGENDS),
-        camera_views=list(CAMERA_VIEWS) if camera else [],
-        camera_flows=state.camera.flows(seq),  # default first; model with a camera network
+        camera_views=list(CAMERA_VIEWS) if has_camera else [],
+        camera_flows=camera.flows(seq),  # default first; model with a camera network
     )

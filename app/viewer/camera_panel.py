@@ -19,8 +19,8 @@ from collections.abc import Callable
 import cv2
 import numpy as np
 
-from app.camera import CAMERA_FLOW_FULL_SCALE_PX, CAMERA_VIEWS, NoCamera
-from app.state import AppState, NoPair
+from app.camera import CAMERA_FLOW_FULL_SCALE_PX, CAMERA_VIEWS, CameraStore, NoCamera
+from app.state import NoPair
 from flowcore.errors import FlowvizError
 
 CAMERA_THUMB_WIDTH = 320
@@ -66,13 +66,12 @@ class CameraPanel:
         for handle in self.images.values():
             handle.visible = False
 
-    def update(self, state: AppState, seq: str, frame: int) -> None:
+    def update(self, store: CameraStore, seq: str, frame: int) -> None:
         """Show frame ``frame``'s camera views (or why not)."""
         if not self.enabled.value:
             self._hide("*tick the box to show the current frame's camera views*")
             return
         flow = str(self.flow.value)
-        store = state.camera
         try:
             entry = store.entry(seq, frame, flow)
             thumbs = {}

@@ -19,7 +19,8 @@ import viser
 from app.jobs import MAX_FINETUNE_STEPS, FinetuneJob, JobConflict
 from app.model_store import SaveRefused
 from app.schemas import EXTRACT_MAX_DEPTH
-from app.state import LOSS_WEIGHT_FIELDS, MAX_FPS, MIN_FPS, AppState
+from app.services import Services
+from app.state import LOSS_WEIGHT_FIELDS, MAX_FPS, MIN_FPS
 from app.viewer.camera_panel import CameraPanel
 from app.viewer.scene import POINT_COLOURINGS, SceneOptions
 from app.views import FLOW_VIEWS, LAYER_VIEWS, MASK_VIEWS
@@ -52,10 +53,11 @@ def slider_to_weight(position: float) -> float:
 
 class ViewerGui:
     def __init__(
-        self, server: viser.ViserServer, state: AppState, *, on_scene_option: Callable[[], None]
+        self, server: viser.ViserServer, services: Services, *, on_scene_option: Callable[[], None]
     ):
         self.server = server
-        self.state = state
+        self.services = services
+        self.state = state = services.state
         self._on_scene_option = on_scene_option
         self._local = threading.local()
         self._shown: dict[str, np.ndarray] = {}
@@ -119,7 +121,7 @@ class ViewerGui:
                     self.images[name] = gui.add_image(blank, label=name, format="jpeg")
             with tabs.add_tab("Camera"):
                 self.camera = CameraPanel(
-                    gui, on_change=on_scene_option, flows=state.camera.flow_sources
+                    gui, on_change=on_scene_option, flows=services.camera.flow_sources
                 )
         with gui.add_folder("Loss weights"):
             weights = state.loss_weights()
@@ -218,7 +220,7 @@ class ViewerGui:
 
         @self.ft_button.on_click
         def _(_) -> None:
-            self._guarded(lambda: st.start_finetune())
+            self._guarded(lambda: self.services.finetune.start())
 
         @self.reset_button.on_click
         def _(_) -> None:

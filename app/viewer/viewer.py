@@ -15,7 +15,8 @@ from collections import OrderedDict
 import viser
 
 from app.routers.extract import extraction_views
-from app.state import AppState, NoPair, StateEvent
+from app.services import Services
+from app.state import NoPair, StateEvent
 from app.viewer.gui import ViewerGui, thumbnail
 from app.viewer.scene import SceneView, scan_layer
 from app.views import available_views
@@ -29,11 +30,12 @@ SCAN_CACHE_ENTRIES = 8  # drawn scans kept (float32 points + colours, ~1.2 MB ea
 
 
 class Viewer:
-    def __init__(self, state: AppState, server: viser.ViserServer, *, start_thread: bool = True):
-        self.state = state
+    def __init__(self, services: Services, server: viser.ViserServer, *, start_thread: bool = True):
+        self.services = services
+        self.state = state = services.state
         self.server = server
         self.scene = SceneView(server)
-        self.gui = ViewerGui(server, state, on_scene_option=lambda: self.request("scene"))
+        self.gui = ViewerGui(server, services, on_scene_option=lambda: self.request("scene"))
         self._cv = threading.Condition()
         self._pending: set[str] = {"scene"}
         self._jobs: set[str] = set()
@@ -209,7 +211,7 @@ class Viewer:
                 reference_T = invert_se3(poses[cur.frame]) @ poses[cur.frame - 1]
             self.scene.draw(cur.frame, scan, result, ground, trajectory, options)
             self.gui.show_result(result, thumbnails, reference_T=reference_T, model_version=version)
-            self.gui.camera.update(state, cur.seq, cur.frame)
+            self.gui.camera.update(self.services.camera, cur.seq, cur.frame)
         finally:
             timer.cancel()
             self.gui.set_busy(False)

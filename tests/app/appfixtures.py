@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from app.bootstrap import FROM_CONFIG, build_state
+from app.bootstrap import FROM_CONFIG, build_services
 from app.config import CacheLimits, ServeConfig
 from app.model_store import ModelOrigin
-from app.state import AppState
+from app.services import Services
 from flowcore.conventions import invert_se3, se3_from_xyz_rpy, transform_points
 from flowcore.frame import Boxes, Frame, Sequence
 from flowcore.grid.spec import GridSpec
@@ -117,14 +117,14 @@ def _camera_network(config: ServeConfig):
     return FROM_CONFIG if config.camera_checkpoint is not None else None
 
 
-def make_state(
+def make_services(
     *,
     cache: CacheLimits | None = None,
     n: int = N_FRAMES,
     checkpoint: Path | None = None,
     save_dir: Path | None = None,
     **config,
-) -> AppState:
+) -> Services:
     config = ServeConfig(
         seq="09",
         cache=cache or CacheLimits(max_entries=16, max_mb=256.0),
@@ -133,7 +133,7 @@ def make_state(
     )
     pipeline = small_pipeline()
     origin = ModelOrigin(checkpoint, untrained=checkpoint is None)
-    return build_state(
+    return build_services(
         config,
         pipeline=pipeline,
         origin=origin,
@@ -161,7 +161,9 @@ class ImagesOnly(Sequence):
         return self._twin.poses()
 
 
-def make_twin_state(*, with_truth: bool = True, camera_checkpoint: Path | None = None) -> AppState:
+def make_twin_services(
+    *, with_truth: bool = True, camera_checkpoint: Path | None = None
+) -> Services:
     """The app on twin 09 (camera images at scale 0.5) with the small untrained pipeline;
     ``with_truth=False`` serves its images without camera ground truth;
     ``camera_checkpoint`` gives the server that camera network (else it has none)."""
@@ -174,7 +176,7 @@ def make_twin_state(*, with_truth: bool = True, camera_checkpoint: Path | None =
         cache=CacheLimits(max_entries=8, max_mb=256.0),
         camera_checkpoint=camera_checkpoint,
     )
-    return build_state(
+    return build_services(
         config,
         pipeline=small_pipeline(),
         origin=ModelOrigin(None, untrained=True),

@@ -13,7 +13,7 @@ import urllib.parse
 import pytest
 
 schemathesis = pytest.importorskip("schemathesis")
-from appfixtures import make_state  # noqa: E402
+from appfixtures import make_services  # noqa: E402
 from hypothesis import HealthCheck, Phase, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
@@ -30,10 +30,10 @@ def _app():
 
     if "app" not in _STATE:
         save_dir = Path(tempfile.mkdtemp(prefix="flowviz-fuzz-"))
-        state = make_state(save_dir=save_dir, long_poll_max_s=0.05)
+        services = make_services(save_dir=save_dir, long_poll_max_s=0.05)
         # schemathesis calls the ASGI app as host "testserver"
         policy = GuardPolicy.for_bind("127.0.0.1", ("testserver",))
-        _STATE.update(state=state, app=create_app(state, policy=policy), save_dir=save_dir)
+        _STATE.update(services=services, app=create_app(services, policy=policy), save_dir=save_dir)
     return _STATE["app"]
 
 
@@ -43,12 +43,12 @@ schema = schemathesis.openapi.from_asgi("/openapi.json", _app())
 @pytest.fixture(scope="module", autouse=True)
 def _close_state():
     yield
-    state = _STATE.get("state")
-    if state is not None:
+    services = _STATE.get("services")
+    if services is not None:
         deadline = time.monotonic() + 60
-        while state.jobs.running() is not None and time.monotonic() < deadline:
+        while services.state.jobs.running() is not None and time.monotonic() < deadline:
             time.sleep(0.1)
-        state.close()
+        services.close()
 
 
 @schema.parametrize()

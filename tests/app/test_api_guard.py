@@ -11,7 +11,7 @@ import errno
 import json
 
 import pytest
-from appfixtures import make_state
+from appfixtures import make_services
 from fastapi.testclient import TestClient
 
 from app.main import create_app
@@ -88,9 +88,9 @@ def test_loopback_names_are_allowed(client, host):
     assert client.get("/api/health", headers={"Host": host}).status_code == 200
 
 
-def test_allow_host_widens_the_list(state):
+def test_allow_host_widens_the_list(services):
     policy = GuardPolicy.for_bind("127.0.0.1", ("box.lan",))
-    with TestClient(create_app(state, policy=policy), base_url="http://box.lan:8000") as c:
+    with TestClient(create_app(services, policy=policy), base_url="http://box.lan:8000") as c:
         assert c.get("/api/health").status_code == 200
         assert c.get("/api/health", headers={"Host": "other.lan"}).status_code == 403
         assert (
@@ -99,9 +99,9 @@ def test_allow_host_widens_the_list(state):
 
 
 # -- token beyond loopback ----------------------------------------------------------------------
-def test_a_token_is_required_on_every_request_and_becomes_a_cookie(state):
+def test_a_token_is_required_on_every_request_and_becomes_a_cookie(services, state):
     policy = GuardPolicy.for_bind("0.0.0.0", (), token="s3cret-token")
-    app = create_app(state, policy=policy)
+    app = create_app(services, policy=policy)
     with TestClient(app, base_url="http://127.0.0.1") as c:
         r = c.get("/api/health")
         assert r.status_code == 401 and "token" in r.json()["detail"]
@@ -197,27 +197,27 @@ def test_save_as_on_a_full_disk_is_a_507(client, state, tmp_path, monkeypatch):
 
 
 def test_save_as_stops_at_the_quota(tmp_path):
-    state = make_state(save_dir=tmp_path, max_saves=2)
+    services = make_services(save_dir=tmp_path, max_saves=2)
     try:
-        with TestClient(create_app(state), base_url="http://127.0.0.1") as c:
+        with TestClient(create_app(services), base_url="http://127.0.0.1") as c:
             assert c.post("/api/model/save", json={"path": "a.pt"}).status_code == 201
             assert c.post("/api/model/save", json={"path": "runs-1.pt"}).status_code == 201
             r = c.post("/api/model/save", json={"path": "c.pt"})
             assert r.status_code == 507 and "limit" in r.json()["detail"]
             assert not (tmp_path / "c.pt").exists()
     finally:
-        state.close()
+        services.close()
 
 
 def test_save_as_stops_at_the_size_quota(tmp_path):
-    state = make_state(save_dir=tmp_path, max_save_mb=1e-6)
+    services = make_services(save_dir=tmp_path, max_save_mb=1e-6)
     try:
-        with TestClient(create_app(state), base_url="http://127.0.0.1") as c:
+        with TestClient(create_app(services), base_url="http://127.0.0.1") as c:
             assert c.post("/api/model/save", json={"path": "a.pt"}).status_code == 201
             r = c.post("/api/model/save", json={"path": "b.pt"})
             assert r.status_code == 507 and "MB" in r.json()["detail"]
     finally:
-        state.close()
+        services.close()
 
 
 # -- contract details found by schema fuzzing ------------------------------------------------------

@@ -58,16 +58,16 @@ def live(tmp_path):
     from app.server import AppServer
 
     if os.environ.get("FLOWVIZ_BROWSER_TWIN") == "1":
-        from app.bootstrap import build_state
+        from app.bootstrap import build_services
         from app.config import ServeConfig
 
-        state = build_state(ServeConfig(seq="09", save_dir=tmp_path))
+        services = build_services(ServeConfig(seq="09", save_dir=tmp_path))
     else:
-        from appfixtures import make_state
+        from appfixtures import make_services
 
-        state = make_state(save_dir=tmp_path)
-    config = dataclasses.replace(state.config, port=free_port(), viser_port=free_port())
-    server = AppServer(state, config)
+        services = make_services(save_dir=tmp_path)
+    config = dataclasses.replace(services.state.config, port=free_port(), viser_port=free_port())
+    server = AppServer(services, config)
     server.tag = "twin09" if os.environ.get("FLOWVIZ_BROWSER_TWIN") == "1" else "street"
     server.start()
     yield server
@@ -192,13 +192,13 @@ def test_page_and_viewer_in_chromium(live):
 
 @pytest.fixture
 def live_twin():
-    from appfixtures import make_twin_state
+    from appfixtures import make_twin_services
 
     from app.server import AppServer
 
-    state = make_twin_state()
-    config = dataclasses.replace(state.config, port=free_port(), viser_port=free_port())
-    server = AppServer(state, config)
+    services = make_twin_services()
+    config = dataclasses.replace(services.state.config, port=free_port(), viser_port=free_port())
+    server = AppServer(services, config)
     server.start()
     yield server
     server.stop()

@@ -79,13 +79,13 @@ def test_without_a_root_every_twin_is_listed():
 def test_serves_twin_09_by_default(tmp_path):
     from fastapi.testclient import TestClient
 
-    from app.bootstrap import build_state
+    from app.bootstrap import build_services
     from app.config import ServeConfig
     from app.main import create_app
 
-    state = build_state(ServeConfig(seq="09", save_dir=tmp_path))
+    services = build_services(ServeConfig(seq="09", save_dir=tmp_path))
     try:
-        client = TestClient(create_app(state), base_url="http://127.0.0.1")
+        client = TestClient(create_app(services), base_url="http://127.0.0.1")
         detail = client.get("/api/sequences/09").json()
         assert detail["source"] == "twin" and detail["frames"] > 100
         r = client.get("/api/sequences/09/frames/1/result").json()
@@ -95,4 +95,4 @@ def test_serves_twin_09_by_default(tmp_path):
         model = client.get("/api/model").json()
         assert model["untrained"] == (model["checkpoint_path"] is None)
     finally:
-        state.close()
+        services.close()

@@ -20,9 +20,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_200_parallel_requests_during_a_finetune_job(state):
+def test_200_parallel_requests_during_a_finetune_job(services, state):
     config = dataclasses.replace(state.config, port=free_port(), viser_port=free_port())
-    server = AppServer(state, config)
+    server = AppServer(services, config)
     server.start()
     base = server.urls[0].rstrip("/")
     rng = random.Random(0)
@@ -43,7 +43,7 @@ def test_200_parallel_requests_during_a_finetune_job(state):
             )
         )
     try:
-        job = state.start_finetune(frame=2, settings=FinetuneSettings(steps=10))
+        job = services.finetune.start(frame=2, settings=FinetuneSettings(steps=10))
         state.set_current(playing=True, fps=30.0)
         t0 = time.monotonic()
         with httpx.Client(base_url=base, timeout=120) as client, ThreadPoolExecutor(16) as pool:

@@ -9,7 +9,7 @@ import time
 import pytest
 from appfixtures import SMALL_SPEC, StreetSequence, small_pipeline
 
-from app.bootstrap import build_state
+from app.bootstrap import build_services
 from app.config import ServeConfig
 from app.jobs import FinetuneSettings, JobConflict
 from app.model_store import ModelOrigin
@@ -33,7 +33,7 @@ def ckpt_state(tmp_path):
     p = small_pipeline()
     path = save_checkpoint(tmp_path / "loaded.pt", p.model, p.model_config)
     pipeline = FlowPipeline.from_checkpoint(path, spec=SMALL_SPEC)
-    s = build_state(
+    s = build_services(
         ServeConfig(seq="09", checkpoint=path, save_dir=tmp_path),
         pipeline=pipeline,
         origin=ModelOrigin(path, untrained=False),
@@ -44,10 +44,11 @@ def ckpt_state(tmp_path):
 
 
 def test_a_finetune_job_reports_terms_and_installs_new_weights(ckpt_state):
-    state, path = ckpt_state
+    services, path = ckpt_state
+    state, finetuner = services.state, services.finetune
     sha = hashlib.sha256(path.read_bytes()).hexdigest()
     flow_before = state.pair("09", 2).result.flow_fw.copy()
-    job = state.start_finetune(frame=2, settings=FinetuneSettings(steps=3, lr=1e-3))
+    job = finetuner.start(frame=2, settings=FinetuneSettings(steps=3, lr=1e-3))
     job = wait_job(state, job.id)
     assert job.state == "done", job.error
     assert job.steps_done == 3 and len(job.curve) == 3 and job.progress == 1.0
@@ -66,23 +67,26 @@ def test_a_finetune_job_reports_terms_and_installs_new_weights(ckpt_state):
 
 
 def test_a_second_job_while_one_runs_is_refused(ckpt_state):
-    state, _ = ckpt_state
-    job = state.start_finetune(frame=1, settings=FinetuneSettings(steps=20, lr=1e-5))
+    services, _ = ckpt_state
+    state, finetuner = services.state, services.finetune
+    job = finetuner.start(frame=1, settings=FinetuneSettings(steps=20, lr=1e-5))
     try:
         with pytest.raises(JobConflict):
-            state.start_finetune(frame=1)
+            finetuner.start(frame=1)
     finally:
         wait_job(state, job.id)
 
 
 def test_finetune_needs_a_pair(ckpt_state):
-    state, _ = ckpt_state
+    services, _ = ckpt_state
+    finetuner = services.finetune
     with pytest.raises(NoPair):
-        state.start_finetune(frame=0)
+        finetuner.start(frame=0)
 
 
 def test_a_reset_during_a_job_discards_its_result(ckpt_state, monkeypatch):
-    state, _ = ckpt_state
+    services, _ = ckpt_state
+    state, finetuner = services.state, services.finetune
     import app.finetune as ft
 
     original = ft.finetune_pair
@@ -93,13 +97,14 @@ def test_a_reset_during_a_job_discards_its_result(ckpt_state, monkeypatch):
         return report
 
     monkeypatch.setattr(ft, "finetune_pair", slow)
-    job = wait_job(state, state.start_finetune(frame=1, settings=FinetuneSettings(steps=1)).id)
+    job = wait_job(state, finetuner.start(frame=1, settings=FinetuneSettings(steps=1)).id)
     assert job.state == "discarded" and "reset" in job.reason
     assert not state.model_info().finetuned
 
 
 def test_a_step_that_goes_nan_is_rolled_back_and_reported(ckpt_state, monkeypatch):
-    state, _ = ckpt_state
+    services, _ = ckpt_state
+    state, finetuner = services.state, services.finetune
     import torch
 
     import flowcore.train.finetune as core
@@ -116,7 +121,7 @@ def test_a_step_that_goes_nan_is_rolled_back_and_reported(ckpt_state, monkeypatc
 
     monkeypatch.setattr(core, "compute_losses", poisoned)
     flow_before = state.pair("09", 1).result.flow_fw.copy()
-    job = wait_job(state, state.start_finetune(frame=1, settings=FinetuneSettings(steps=3)).id)
+    job = wait_job(state, finetuner.start(frame=1, settings=FinetuneSettings(steps=3)).id)
     assert job.rolled_back and "rolled back" in job.reason
     assert job.steps_done == 0 and state.model_version == 0
     assert (state.pair("09", 1).result.flow_fw == flow_before).all()

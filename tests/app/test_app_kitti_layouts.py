@@ -12,7 +12,7 @@ import pytest
 from appfixtures import StreetSequence, small_pipeline
 from fastapi.testclient import TestClient
 
-from app.bootstrap import build_state
+from app.bootstrap import build_services
 from app.config import CacheLimits, ServeConfig
 from app.main import create_app
 from app.model_store import ModelOrigin
@@ -58,18 +58,18 @@ def kitti_client(tmp_path) -> Iterator[TestClient]:
         cache=CacheLimits(max_entries=16, max_mb=256.0),
         save_dir=tmp_path,
     )
-    state = build_state(
+    services = build_services(
         config,
         pipeline=small_pipeline(),
         origin=ModelOrigin(None, untrained=True),
         camera_network=None,
     )  # the default opener: the real KITTI readers
     try:
-        app = create_app(state, viewer_port=None)
+        app = create_app(services, viewer_port=None)
         with TestClient(app, base_url="http://127.0.0.1", raise_server_exceptions=False) as c:
             yield c
     finally:
-        state.close()
+        services.close()
 
 
 def test_both_layouts_and_the_twins_are_listed(kitti_client):

@@ -20,9 +20,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_both_servers_share_the_state_and_stop(state):
+def test_both_servers_share_the_state_and_stop(services, state):
     config = dataclasses.replace(state.config, port=free_port(), viser_port=free_port())
-    server = AppServer(state, config)
+    server = AppServer(services, config)
     before = {t.name for t in threading.enumerate()}
     server.start()
     try:
@@ -102,10 +102,10 @@ def test_serve_precision_reaches_the_pipeline(monkeypatch):
         lambda config: (small_pipeline(), ModelOrigin(None, untrained=True)),
     )
     for precision, want in (("fp32", False), ("bf16", True), ("auto", cpu_has_fast_bf16())):
-        state = bootstrap.build_state(
+        services = bootstrap.build_services(
             ServeConfig(precision=precision), opener=lambda seq, root: StreetSequence(3, name=seq)
         )
-        assert state.pipeline().bf16_autocast is want, precision
+        assert services.state.pipeline().bf16_autocast is want, precision
 
 
 def _fast_bootstrap(monkeypatch, *, no_catalogue: bool = False):
@@ -163,21 +163,22 @@ def test_serve_camera_checkpoint_reaches_the_state(tmp_path, monkeypatch, capsys
     def street(seq, root):
         return StreetSequence(3, name=seq)
 
-    state = bootstrap.build_state(ServeConfig(camera_checkpoint=ckpt), opener=street)
-    assert state.camera_network is not None and state.camera_network.path == ckpt
-    assert state.camera.flow_sources == ("model", "dis", "gt")
+    services = bootstrap.build_services(ServeConfig(camera_checkpoint=ckpt), opener=street)
+    net = services.state.camera_network
+    assert net is not None and net.path == ckpt
+    assert services.camera.flow_sources == ("model", "dis", "gt")
 
     def none_shipped():
         raise FlowvizError("no shipped camera checkpoint in this build")
 
     monkeypatch.setattr(bootstrap, "default_camera_checkpoint_path", none_shipped)
-    state = bootstrap.build_state(ServeConfig(), opener=street)
-    assert state.camera_network is None and state.camera.default_flow == "dis"
+    services = bootstrap.build_services(ServeConfig(), opener=street)
+    assert services.state.camera_network is None and services.camera.default_flow == "dis"
     assert "camera flows dis and gt only" in capsys.readouterr().err
     shipped = bootstrap.load_camera_checkpoint(ckpt)[0]
     monkeypatch.setattr(bootstrap, "default_camera_checkpoint_path", lambda: ckpt)
     monkeypatch.setattr(bootstrap, "load_default_camera_network", lambda: shipped)
-    assert bootstrap.build_state(ServeConfig(), opener=street).camera_network is shipped
+    assert bootstrap.build_services(ServeConfig(), opener=street).state.camera_network is shipped
 
 
 def test_cli_refuses_bad_ids_and_port_clashes(capsys):
@@ -193,13 +194,13 @@ def test_other_hosts_are_served_only_with_a_token(monkeypatch, capsys):
     cli_serve.add_arguments(p)
     seen = {}
 
-    def fake_build_state(config):
+    def fake_build_services(config):
         seen["config"] = config
         raise SystemExit(0)  # stop before loading anything
 
     import app.bootstrap
 
-    monkeypatch.setattr(app.bootstrap, "build_state", fake_build_state)
+    monkeypatch.setattr(app.bootstrap, "build_services", fake_build_services)
     with pytest.raises(SystemExit):
         cli_serve.run(p.parse_args(["--host", "0.0.0.0", "--allow-host", "box.lan"]))
     assert "token" in capsys.readouterr().err and seen["config"].host == "0.0.0.0"
@@ -213,11 +214,11 @@ def test_other_hosts_are_served_only_with_a_token(monkeypatch, capsys):
 
 
 def test_bench_reports_switch_times_and_a_profile(monkeypatch):
-    from appfixtures import make_state
+    from appfixtures import make_services
 
     import app.bench as bench
 
-    monkeypatch.setattr(bench, "build_state", lambda config: make_state(prefetch_ahead=0))
+    monkeypatch.setattr(bench, "build_services", lambda config: make_services(prefetch_ahead=0))
     out = bench.run(repeats=3)
     assert out["switch_uncached_ms"] > out["switch_cached_ms"] > 0
     assert set(out["profile_uncached_ms"]) >= {"grid", "inference", "analysis"}
@@ -228,11 +229,11 @@ def test_bench_reports_switch_times_and_a_profile(monkeypatch):
 SERVE_SCRIPT = r"""
 import dataclasses, sys
 sys.path.insert(0, {fixtures!r})
-from appfixtures import make_state
+from appfixtures import make_services
 from app.server import serve
-state = make_state()
-config = dataclasses.replace(state.config, port={port}, viser_port={viser_port})
-sys.exit(serve(state, config))
+services = make_services()
+config = dataclasses.replace(services.state.config, port={port}, viser_port={viser_port})
+sys.exit(serve(services, config))
 """
 
 
@@ -305,11 +306,11 @@ def _swallow(fn) -> None:
         pass
 
 
-def test_a_token_server_prints_it_in_both_urls_and_requires_it(state):
+def test_a_token_server_prints_it_in_both_urls_and_requires_it(services, state):
     config = dataclasses.replace(
         state.config, port=free_port(), viser_port=free_port(), token="tok-123"
     )
-    server = AppServer(state, config)
+    server = AppServer(services, config)
     server.start()
     try:
         page, viewer = server.urls

@@ -6,7 +6,7 @@ import threading
 
 import numpy as np
 import pytest
-from appfixtures import N_FRAMES, make_state
+from appfixtures import N_FRAMES, make_services
 
 from app.catalogue import UnknownSequence
 from app.config import CacheLimits
@@ -70,14 +70,15 @@ def test_concurrent_requests_for_one_pair_compute_it_once(state, monkeypatch):
 
 
 def test_cache_holds_at_most_its_entry_limit():
-    s = make_state(cache=CacheLimits(max_entries=2, max_mb=512.0))
+    services = make_services(cache=CacheLimits(max_entries=2, max_mb=512.0))
+    s = services.state
     try:
         for i in range(1, N_FRAMES):
             s.pair("09", i)
         assert s.cache_stats().entries == 2
         assert s.cached_pair("09", N_FRAMES - 1) is not None and s.cached_pair("09", 1) is None
     finally:
-        s.close()
+        services.close()
 
 
 def test_loss_weights_are_the_lossconfig_weight_fields_and_change_the_losses(state):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from appfixtures import make_camera_checkpoint, make_twin_state
+from appfixtures import make_camera_checkpoint, make_twin_services
 from fastapi.testclient import TestClient
 
 import app.camera
@@ -24,7 +24,7 @@ BASE = "/api/sequences/09/frames"
 
 @pytest.fixture(scope="module")
 def twin_state():
-    s = make_twin_state()
+    s = make_twin_services()
     yield s
     s.close()
 
@@ -42,7 +42,7 @@ def twin(twin_state):
 @pytest.fixture(scope="module")
 def model_twin_state(tmp_path_factory):
     ckpt = make_camera_checkpoint(tmp_path_factory.mktemp("camera") / "camera.pt")
-    s = make_twin_state(camera_checkpoint=ckpt)
+    s = make_twin_services(camera_checkpoint=ckpt)
     yield s
     s.close()
 
@@ -56,7 +56,7 @@ def model_twin(model_twin_state):
 
 @pytest.fixture(scope="module")
 def images_only():
-    s = make_twin_state(with_truth=False)
+    s = make_twin_services(with_truth=False)
     with TestClient(
         create_app(s, viewer_port=None), base_url="http://127.0.0.1", raise_server_exceptions=False
     ) as c:
@@ -88,7 +88,7 @@ def test_sequence_detail_lists_the_camera_views(twin, client, images_only):
 def test_camera_flows_list_model_first_with_a_camera_network(model_twin, model_twin_state):
     d = model_twin.get("/api/sequences/09").json()
     assert d["camera_flows"] == ["model", "dis", "gt"]  # the default (model) first
-    assert model_twin_state.camera_network is not None
+    assert model_twin_state.state.camera_network is not None
     assert model_twin_state.camera.default_flow == "model"
 
 
@@ -97,8 +97,8 @@ def test_model_flow_views_with_a_camera_network(model_twin, model_twin_state):
 
     views = {v: _png(model_twin, f"{BASE}/3/camera/{v}.png?flow=model") for v in CAMERA_VIEWS}
     assert all(img.shape == (H, W, 3) for img in views.values())
-    seq = model_twin_state.sequence("09")
-    net = model_twin_state.camera_network
+    seq = model_twin_state.state.sequence("09")
+    net = model_twin_state.state.camera_network
     want = camera_pair_flow("model", seq.image(2), seq.image(3), None, network=net)
     np.testing.assert_array_equal(
         views["optical_flow"],
@@ -130,11 +130,11 @@ def test_model_flow_without_a_camera_network_is_a_422(twin, twin_state):
 def test_image_view_is_the_current_frame(twin, twin_state):
     img = _png(twin, f"{BASE}/3/camera/image.png")
     assert img.shape == (H, W, 3)
-    np.testing.assert_array_equal(img, twin_state.sequence("09").image(3))
+    np.testing.assert_array_equal(img, twin_state.state.sequence("09").image(3))
 
 
 def test_flow_and_mask_views_of_the_pair(twin, twin_state):
-    seq = twin_state.sequence("09")
+    seq = twin_state.state.sequence("09")
     gt_rgb = _png(twin, f"{BASE}/3/camera/optical_flow.png?flow=gt")
     # the ground-truth view is the twin's flow of frame 2 (-> 3) in the fixed camera scale
     want = flow_to_rgb(seq.camera_gt(2).flow, full_scale_cells=CAMERA_FLOW_FULL_SCALE_PX)

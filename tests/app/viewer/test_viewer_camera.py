@@ -7,28 +7,28 @@ import socket
 import numpy as np
 import pytest
 import viser
-from appfixtures import make_camera_checkpoint, make_twin_state
+from appfixtures import make_camera_checkpoint, make_twin_services
 
 from app.viewer.camera_panel import CAMERA_THUMB_WIDTH
 from app.viewer.viewer import Viewer
 
 
-def _viewer_on(state) -> tuple[Viewer, viser.ViserServer]:
+def _viewer_on(services) -> tuple[Viewer, viser.ViserServer]:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
-    return Viewer(state, server, start_thread=False), server
+    return Viewer(services, server, start_thread=False), server
 
 
 @pytest.fixture(scope="module")
 def twin_viewer():
-    state = make_twin_state()
-    viewer, server = _viewer_on(state)
-    yield viewer, state
+    services = make_twin_services()
+    viewer, server = _viewer_on(services)
+    yield viewer, services.state
     viewer.close()
     server.stop()
-    state.close()
+    services.close()
 
 
 def test_camera_tab_is_off_until_ticked(twin_viewer):
@@ -39,7 +39,7 @@ def test_camera_tab_is_off_until_ticked(twin_viewer):
     viewer.apply({"current", "scene"})
     panel = viewer.gui.camera
     assert not any(h.visible for h in panel.images.values())
-    assert state.camera._cache.stats().entries == 0  # nothing computed while off
+    assert viewer.services.camera._cache.stats().entries == 0  # nothing computed while off
 
 
 def test_camera_tab_shows_the_current_pair(twin_viewer):
@@ -61,8 +61,9 @@ def test_camera_tab_shows_the_current_pair(twin_viewer):
 
 def test_camera_tab_offers_the_camera_network(tmp_path):
     """With a camera network the tab offers model first and shows it by default."""
-    state = make_twin_state(camera_checkpoint=make_camera_checkpoint(tmp_path / "camera.pt"))
-    viewer, server = _viewer_on(state)
+    services = make_twin_services(camera_checkpoint=make_camera_checkpoint(tmp_path / "camera.pt"))
+    state = services.state
+    viewer, server = _viewer_on(services)
     try:
         panel = viewer.gui.camera
         assert tuple(panel.flow.options) == ("model", "dis", "gt")
@@ -77,7 +78,7 @@ def test_camera_tab_offers_the_camera_network(tmp_path):
     finally:
         viewer.close()
         server.stop()
-        state.close()
+        services.close()
 
 
 def test_camera_tab_says_why_at_frame_0(twin_viewer):
@@ -89,8 +90,8 @@ def test_camera_tab_says_why_at_frame_0(twin_viewer):
     assert not any(h.visible for h in viewer.gui.camera.images.values())
 
 
-def test_street_without_camera_says_so(state):
-    viewer, server = _viewer_on(state)
+def test_street_without_camera_says_so(services, state):
+    viewer, server = _viewer_on(services)
     try:
         viewer.gui.camera.enabled.value = True
         state.set_current(frame=2)

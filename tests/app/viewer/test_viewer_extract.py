@@ -19,9 +19,9 @@ def _free_port() -> int:
 
 
 @pytest.fixture
-def viewer(state):
+def viewer(services):
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
-    v = Viewer(state, server, start_thread=False)
+    v = Viewer(services, server, start_thread=False)
     yield v
     v.close()
     server.stop()
@@ -52,7 +52,9 @@ def test_extraction_panel_colours_the_scan_by_level(viewer, state):
 
     from app.main import create_app
 
-    with TestClient(create_app(state, viewer_port=None), base_url="http://127.0.0.1") as client:
+    with TestClient(
+        create_app(viewer.services, viewer_port=None), base_url="http://127.0.0.1"
+    ) as client:
         levels = client.post("/api/extract", json=body).json()["levels"]
     assert f"`{levels[0]['colour']}`" in gui.extract_info.content
 

@@ -19,9 +19,9 @@ def free_port() -> int:
 
 
 @pytest.fixture
-def viewer(state):
+def viewer(services):
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    v = Viewer(state, server, start_thread=False)
+    v = Viewer(services, server, start_thread=False)
     yield v
     v.close()
     server.stop()
@@ -113,11 +113,11 @@ def test_save_as_refuses_to_overwrite_and_says_so(viewer, state, tmp_path):
     assert "refused" in viewer.gui.model_line.content
 
 
-def test_background_thread_follows_the_state(state):
+def test_background_thread_follows_the_state(services, state):
     import time
 
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    v = Viewer(state, server)
+    v = Viewer(services, server)
     try:
         state.set_current(frame=4)
         deadline = time.monotonic() + 60
