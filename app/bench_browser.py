@@ -159,7 +159,7 @@ def run_browser(
         from playwright.sync_api import sync_playwright
     except ImportError:
         return {"skipped": "Python Playwright is not installed: not measured"}
-    from app.bootstrap import build_state
+    from app.bootstrap import build_services
     from app.config import ServeConfig
     from app.server import AppServer
 
@@ -168,9 +168,10 @@ def run_browser(
         raise ValueError(f"--reference-page {ref}: no index.html there")
     print("bench app (browser): opening the app in Chromium ...", file=sys.stderr)
     with contextlib.redirect_stdout(sys.stderr):  # viser's banner: stdout is the JSON's
-        state = build_state(ServeConfig(seq=seq, prefetch_ahead=0))
+        services = build_services(ServeConfig(seq=seq, prefetch_ahead=0))
+        state = services.state
         config = dataclasses.replace(state.config, port=_free_port(), viser_port=_free_port())
-        server = AppServer(state, config)
+        server = AppServer(services, config)
     if ref is not None:
         _mount_reference(server.app, ref)
     pages = [("page", "/")] + ([("reference", "/reference/")] if ref is not None else [])
@@ -205,8 +206,7 @@ def run_browser(
                 browser.close()
     finally:
         with contextlib.redirect_stdout(sys.stderr):
-            server.stop()
-        state.close()
+            server.stop()  # and the services
     if ref is not None:
         out["ratio_page_over_reference"] = {
             key: {

@@ -45,18 +45,17 @@ def free_port() -> int:
 
 @pytest.fixture(scope="module")
 def live():
-    from appfixtures import make_twin_state
+    from appfixtures import make_twin_services
 
     from app.server import AppServer
 
-    state = make_twin_state()
-    state.set_current(frame=20)
-    config = dataclasses.replace(state.config, port=free_port(), viser_port=free_port())
-    server = AppServer(state, config)
+    services = make_twin_services()
+    services.state.set_current(frame=20)
+    config = dataclasses.replace(services.state.config, port=free_port(), viser_port=free_port())
+    server = AppServer(services, config)
     server.start()
     yield server
-    server.stop()
-    state.close()
+    server.stop()  # and the services
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 import pytest
-from appfixtures import make_twin_state
+from appfixtures import make_twin_services
 from fastapi.testclient import TestClient
 
 from app.main import create_app
@@ -70,14 +70,14 @@ def test_the_views_token_follows_the_model_not_the_weights_size(client):
 
 @pytest.fixture(scope="module")
 def twin():
-    state = make_twin_state()
+    services = make_twin_services()
     with TestClient(
-        create_app(state, viewer_port=None),
+        create_app(services, viewer_port=None),
         base_url="http://127.0.0.1",
         raise_server_exceptions=False,
     ) as c:
         yield c
-    state.close()
+    services.close()
 
 
 def test_boxes_say_which_were_dropped_and_why(twin):
