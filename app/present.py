@@ -41,8 +41,9 @@ def finetune_terms_definition(pipeline) -> str:
     )
     return (
         f"the training objective (flowcore.losses.compute_losses): each term summed over the "
-        f"network's {len(w)} pyramid levels weighted {', '.join(f'{x:g}' for x in w)} "
-        f"(sum {sum(w):g}){tiles}, in train mode; so it is about {sum(w):g} x the Numbers "
+        f"network's output pyramid, finest level first, level l weighted by pyramid_weights[l] "
+        f"= {', '.join(f'{x:g}' for x in w)} (levels beyond weigh 0){tiles}, in train mode; "
+        f"so it is roughly the sum of the used weights (up to {sum(w):g}) times the Numbers "
         f"panel's losses, which are {NUMBERS_LOSSES}"
     )
 

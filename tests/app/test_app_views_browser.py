@@ -4,7 +4,8 @@ panel with per-level ground-truth recall, the optional viewer and its point lege
 trajectory's fit and per-pair progress, the finetune's phases and definitions.
 
 Twin 09 with the small untrained pipeline (a 9.6 m grid: the twin's boxes beyond 4.8 m
-are dropped, with the reason). Skipped where /usr/bin/chromium is absent. Screenshots of
+are dropped, with the reason); with FLOWVIZ_BROWSER_TWIN=1 the shipped checkpoint on the
+60 m grid (boxes beyond 30 m are dropped). Skipped where /usr/bin/chromium is absent. Screenshots of
 each view go to docs/screenshots/ only with FLOWVIZ_SCREENSHOTS=docs.
 """
 
@@ -45,11 +46,17 @@ def free_port() -> int:
 
 @pytest.fixture(scope="module")
 def live():
-    from appfixtures import make_twin_services
-
     from app.server import AppServer
 
-    services = make_twin_services()
+    if os.environ.get("FLOWVIZ_BROWSER_TWIN") == "1":  # the docs' screenshots
+        from app.bootstrap import build_services
+        from app.config import ServeConfig
+
+        services = build_services(ServeConfig(seq="09"))
+    else:
+        from appfixtures import make_twin_services
+
+        services = make_twin_services()
     services.state.set_current(frame=20)
     config = dataclasses.replace(services.state.config, port=free_port(), viser_port=free_port())
     server = AppServer(services, config)
@@ -69,6 +76,7 @@ def page(live):
         pg = browser.new_page(viewport={"width": 1600, "height": 1250})
         pg.on("pageerror", lambda e: errors.append(str(e)))
         pg.goto(live.urls[0])
+        pg.add_style_tag(content="header { position: static; }")  # not over the shots
         wait_shown(pg)
         pg.errors = errors
         yield pg
@@ -219,7 +227,7 @@ def test_finetune_shows_phase_and_definitions(page):
     page.wait_for_function(
         "document.getElementById('ft-status').textContent.includes(': done')", timeout=300_000
     )
-    assert "pyramid levels" in page.inner_text("#ft-definition")
+    assert "pyramid_weights" in page.inner_text("#ft-definition")
     assert "training objective" in page.inner_text("#ft-terms")
     assert "one level" in page.inner_text("#numbers")
     wait_shown(page)
@@ -242,3 +250,17 @@ def test_frame_0_clears_the_pair_views(page, live):
     )
     wait_shown(page)
     assert "/frames/20/" in page.get_attribute("#view-scene_flow", "src")
+
+
+def test_playing_shows_the_fps_reached(page, live):
+    page.fill("#fps", "2")
+    page.dispatch_event("#fps", "change")
+    page.click("#play")
+    page.wait_for_function(
+        "document.getElementById('fps-reached').textContent.startsWith('reached ')", timeout=T
+    )
+    fps = float(page.inner_text("#fps-reached").split()[1])
+    assert 0.0 < fps < 10.0
+    page.click("#play")
+    page.wait_for_function("document.getElementById('play').textContent === 'Play'", timeout=T)
+    assert not live.state.current.playing

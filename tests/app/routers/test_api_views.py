@@ -121,7 +121,7 @@ def test_finetune_reports_phases_from_the_first_step(client, state):
 
     state.subscribe(listen)
     job = client.post("/api/finetune", json={"frame": 2, "steps": 2}).json()
-    assert "pyramid levels" in job["terms_definition"]
+    assert "pyramid_weights" in job["terms_definition"]
     deadline = time.monotonic() + 120
     while client.get(f"/api/jobs/{job['id']}").json()["state"] not in ("done", "failed"):
         assert time.monotonic() < deadline
