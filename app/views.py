@@ -110,8 +110,15 @@ def _ticks(vmin: float, vmax: float, log: bool, n: int = 5) -> list[dict]:
         if values[-1] != vmax:
             values.append(float(vmax))
         return [{"pos": float(np.log1p(v) / top), "value": v} for v in values]
-    vals = np.linspace(vmin, vmax, n)
-    return [{"pos": float((v - vmin) / (vmax - vmin)), "value": round(float(v), 4)} for v in vals]
+    raw = (vmax - vmin) / (n - 1)
+    mag = 10.0 ** np.floor(np.log10(raw))
+    step = min((m * mag for m in (1, 2, 2.5, 5, 10) if m * mag >= raw * 0.999), default=raw)
+    inner = np.arange(np.ceil(vmin / step) * step, vmax + 1e-9, step)
+    span = vmax - vmin
+    # the ends always; inner round values unless crowding an end (within 8 % of the bar)
+    inner = [v for v in inner if min(v - vmin, vmax - v) > 0.08 * span]
+    vals = sorted({round(float(v), 4) + 0.0 for v in (vmin, *inner, vmax)})
+    return [{"pos": float((v - vmin) / (vmax - vmin)), "value": v} for v in vals]
 
 
 def view_info(spec: GridSpec, loss_config: LossConfig) -> dict[str, dict]:

@@ -16,7 +16,7 @@ const ui = {
   cameraViews: [], cameraFlow: null,  // null: the server's default, camera_flows[0]
   legend: null, viewsToken: null, viewNotes: {}, source: null,
   reference: { seq: null, track: null, note: null }, traj: null, trajView: null,
-  shownTimes: [], lightbox: null, extractSeq: 0, lastExtract: null,
+  shownLog: {}, playStart: null, lightbox: null, extractSeq: 0, lastExtract: null,
 };
 
 async function api(method, url, body) {
@@ -98,18 +98,27 @@ function allShown(frame) {
 
 function onShown(img) {
   if (ui.lightbox && ui.lightbox === img.id) showLightbox(img.id);
-  if (ui.playing && allShown(ui.frame)) {
-    const now = performance.now();
-    const last = ui.shownTimes[ui.shownTimes.length - 1];
-    if (!last || last.frame !== ui.frame) ui.shownTimes.push({ t: now, frame: ui.frame });
-    ui.shownTimes = ui.shownTimes.filter((x) => now - x.t < 6000).slice(-20);
-    const n = ui.shownTimes.length;
-    if (n >= 2) {
-      const fps = (n - 1) / ((ui.shownTimes[n - 1].t - ui.shownTimes[0].t) / 1000);
-      $("fps-reached").textContent = `reached ${fps.toFixed(1)} fps`;
-    }
+  if (ui.playing) {
+    const log = ui.shownLog[img.id] || (ui.shownLog[img.id] = []);
+    if (!log.length || log[log.length - 1].frame !== img.dataset.frame) log.push({ t: performance.now(), frame: img.dataset.frame });
   }
 }
+
+// The fps reached while playing: how often the slowest image on screen showed a new frame
+// over the last 10 s (an image that waits for its load in flight skips frames, so this is
+// the rate at which the whole page really shows frames).
+const FPS_WINDOW_MS = 10000;
+function updateFpsReached() {
+  if (!ui.playing || ui.playStart === null) return;
+  const now = performance.now();
+  const span = Math.min(FPS_WINDOW_MS, now - ui.playStart);
+  if (span < 2000) return;
+  const imgs = frameImages();
+  if (!imgs.length) return;
+  const rates = imgs.map((img) => (ui.shownLog[img.id] || []).filter((x) => now - x.t <= span).length / (span / 1000));
+  $("fps-reached").textContent = `reached ${Math.min(...rates).toFixed(1)} fps`;
+}
+setInterval(updateFpsReached, 1000);
 window.flowviz = { allShown, frameImages: () => frameImages().map((i) => i.id), ui };
 
 // ---------------------------------------------------------------- view decorations
@@ -197,7 +206,11 @@ function showLightbox(id) {
 // ---------------------------------------------------------------- navigation & sync
 function setFrameControls(cur) {
   ui.seq = cur.seq; ui.frame = cur.frame; ui.frames = cur.frames; ui.version = cur.version;
-  if (ui.playing !== cur.playing) { ui.shownTimes = []; if (cur.playing) $("fps-reached").textContent = ""; }
+  if (ui.playing !== cur.playing) {
+    ui.shownLog = {};
+    ui.playStart = cur.playing ? performance.now() : null;
+    if (cur.playing) $("fps-reached").textContent = "";
+  }
   ui.playing = cur.playing;
   const slider = $("frame");
   slider.max = String(Math.max(cur.frames - 1, 1));

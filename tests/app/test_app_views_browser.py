@@ -256,11 +256,14 @@ def test_playing_shows_the_fps_reached(page, live):
     page.fill("#fps", "2")
     page.dispatch_event("#fps", "change")
     page.click("#play")
+    # every image on screen has shown new frames: the slowest one's rate is above 0
     page.wait_for_function(
-        "document.getElementById('fps-reached').textContent.startsWith('reached ')", timeout=T
+        "(() => { const m = document.getElementById('fps-reached').textContent"
+        ".match(/^reached ([0-9.]+) fps$/); return m && parseFloat(m[1]) > 0; })()",
+        timeout=T,
     )
     fps = float(page.inner_text("#fps-reached").split()[1])
-    assert 0.0 < fps < 10.0
+    assert 0.0 < fps <= 2.0 + 0.5  # never above the fps asked for (one frame of slack)
     page.click("#play")
     page.wait_for_function("document.getElementById('play').textContent === 'Play'", timeout=T)
     assert not live.state.current.playing
