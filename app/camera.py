@@ -57,8 +57,8 @@ CAMERA_CACHE = CacheLimits(max_entries=16, max_mb=128.0)  # an entry is ~4-6 MB 
 
 
 NO_CAMERA_NETWORK = (
-    "camera flow 'model': this server has no camera network (the build ships no camera.pt; "
-    "start flowviz serve with --camera-checkpoint CKPT); use flow 'dis' or 'gt'"
+    "camera flow 'model': this server has no camera network (none was loaded when it "
+    "started; docs/app.md, Camera views); use flow 'dis' or 'gt'"
 )
 
 

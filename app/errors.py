@@ -19,7 +19,7 @@ from starlette.concurrency import run_in_threadpool
 from app.camera import NoCamera
 from app.catalogue import UnknownSequence
 from app.jobs import JobConflict
-from app.model_store import BadSaveName, SaveFailed, SaveRefused
+from app.model_store import BadSaveName, SaveConflict, SaveFailed, SaveRefused
 from app.state import FrameOutOfRange, NoPair
 from app.views import ViewUnavailable
 from app.work import UnknownWork, WorkBusy
@@ -37,9 +37,10 @@ STATUS: tuple[tuple[type[BaseException], int], ...] = (
     (WorkBusy, 503),  # the long-work queue is full: try again later
     (NoPair, 409),
     (JobConflict, 409),
+    (SaveConflict, 409),  # the target exists or is the loaded checkpoint
     (BadSaveName, 422),
     (SaveFailed, 507),  # a full disk, or the save folder's quota reached
-    (SaveRefused, 409),
+    (SaveRefused, 422),  # no name, outside the save folder, a wrong suffix, no folder
     (FlowvizError, 422),  # bad data on disk or a bad checkpoint: the message names the file
 )
 

@@ -9,6 +9,7 @@ from app.config import ServeConfig
 from app.errors import install_error_handlers
 from app.routers import (
     camera,
+    changes,
     current,
     extract,
     finetune,
@@ -48,6 +49,7 @@ def create_app(
         camera,
         trajectory,
         current,
+        changes,
         legend,
         loss_weights,
         finetune,

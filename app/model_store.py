@@ -38,7 +38,12 @@ MAX_SCANNED_FILES = 10_000  # the quota scan stops here (and refuses: the folder
 
 
 class SaveRefused(ValueError):
-    """A Save-as target that would overwrite something, or that cannot be written."""
+    """A Save-as target that cannot be used (no name, outside the save folder, not a
+    checkpoint suffix, no such folder, not writable): the request is at fault (422)."""
+
+
+class SaveConflict(SaveRefused):
+    """A Save-as target that exists or is the loaded checkpoint: it would overwrite (409)."""
 
 
 class BadSaveName(SaveRefused):
@@ -89,7 +94,7 @@ class ModelStore:
         """The absolute target path, or SaveRefused saying why it cannot be used."""
         raw = str(path)
         if not raw.strip() or "\x00" in raw:
-            raise SaveRefused("give a file path to save to")
+            raise SaveRefused("give a file name to save to (for example tuned.pt)")
         p = Path(raw)
         if not p.is_absolute():
             p = self.save_dir / p
@@ -104,11 +109,11 @@ class ModelStore:
             raise SaveRefused(f"{p}: checkpoint file names end in {', '.join(CHECKPOINT_SUFFIXES)}")
         loaded = self.origin.checkpoint_path
         if loaded is not None and _same_file(p, loaded):
-            raise SaveRefused(
+            raise SaveConflict(
                 f"{p}: is the loaded checkpoint; it is never overwritten, choose a new file"
             )
         if p.exists() or p.is_symlink():
-            raise SaveRefused(f"{p}: already exists; Save as never overwrites, choose a new file")
+            raise SaveConflict(f"{p}: already exists; Save as never overwrites, choose a new file")
         if not p.parent.is_dir():
             raise SaveRefused(f"{p.parent}: folder does not exist")
         if not os.access(p.parent, os.W_OK):
@@ -134,7 +139,7 @@ class ModelStore:
             try:
                 os.link(tmp, target)
             except FileExistsError:
-                raise SaveRefused(
+                raise SaveConflict(
                     f"{target}: already exists; Save as never overwrites, choose a new file"
                 ) from None
             except OSError as exc:

@@ -242,7 +242,11 @@ class JobOut(BaseModel):
 
 
 class SaveRequest(Strict):
-    path: str = Field(min_length=1, max_length=4096, description="a new .pt file; never overwrites")
+    path: str = Field(
+        max_length=4096,
+        description="a new .pt file in the save folder; never overwrites (an empty name is a "
+        "422 saying so)",
+    )
 
 
 class SaveOut(BaseModel):
@@ -394,3 +398,22 @@ class CameraExtractOut(BaseModel):
 
 class ErrorOut(BaseModel):
     detail: str | list | dict
+
+
+# -- the change feed --------------------------------------------------------------------------
+class ChangesOut(BaseModel):
+    """GET /api/changes: the shared state every client follows, and what changed."""
+
+    cursor: int = Field(description="pass as ?after= to wait for the next change")
+    changed: list[str] = Field(
+        description="kinds changed since ?after (every kind without it): current, model, "
+        "weights, job, finetune_settings, work"
+    )
+    revisions: dict[str, int] = Field(description="the cursor of each kind's latest change")
+    closing: bool = Field(description="the server is shutting down: stop polling")
+    current: CurrentOut
+    loss_weights: LossWeightsOut  # type: ignore[valid-type]
+    finetune_settings: FinetuneSettingsOut
+    model: ModelOut
+    job: JobOut | None = Field(description="the newest finetune job")
+    work: list[WorkOut] = Field(description="the long jobs not finished, and the newest one")

@@ -92,8 +92,8 @@ class RequestGuard:
                 send,
                 scope,
                 403,
-                f"host {str(host)[:80]!r} is not allowed (allowed: {allowed}; "
-                "flowviz serve --allow-host HOST adds one)",
+                f"host {str(host)[:80]!r} is not allowed (allowed: {allowed}; the server's "
+                "operator can allow more hosts, docs/app.md)",
             )
         set_cookie = None
         if self.policy.token is not None:

@@ -25,6 +25,20 @@ log = logging.getLogger("flowviz.app")
 GRACEFUL_SHUTDOWN_S = 2
 
 
+class _Uvicorn(uvicorn.Server):
+    """uvicorn that ends the open long-polls first when it is asked to stop (Ctrl-C,
+    SIGTERM, :meth:`AppServer.stop`): they answer ``closing`` at once instead of being
+    cancelled after the graceful timeout (an HTTP 500 and a CancelledError traceback)."""
+
+    def __init__(self, config: uvicorn.Config, on_exit):
+        super().__init__(config)
+        self._on_exit = on_exit
+
+    def handle_exit(self, sig, frame) -> None:
+        self._on_exit()
+        super().handle_exit(sig, frame)
+
+
 class AppServer:
     def __init__(self, services: Services, config: ServeConfig):
         self.services = services
@@ -46,7 +60,7 @@ class AppServer:
             )
         self.viewer = Viewer(services, self.viser)
         self.app = create_app(services, viewer_port=self.viewer_port, policy=guard_policy(config))
-        self.uvicorn = uvicorn.Server(
+        self.uvicorn = _Uvicorn(
             uvicorn.Config(
                 self.app,
                 host=config.host,
@@ -55,7 +69,8 @@ class AppServer:
                 access_log=False,
                 # Open pages hold long-polls (up to 30 s): they must not delay Ctrl-C.
                 timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
-            )
+            ),
+            on_exit=self.state.end_polls,
         )
         self._thread: threading.Thread | None = None
 
@@ -93,6 +108,7 @@ class AppServer:
         self.uvicorn.run()  # installs the SIGINT/SIGTERM handlers; returns on Ctrl-C
 
     def stop(self) -> None:
+        self.state.end_polls()
         self.uvicorn.should_exit = True
         if self._thread is not None:
             self._thread.join(timeout=10.0)

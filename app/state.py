@@ -78,14 +78,35 @@ class Current:
     version: int
 
 
-EventKind = Literal["current", "model", "weights", "job", "finetune_settings"]
+EventKind = Literal["current", "model", "weights", "job", "finetune_settings", "work"]
+EVENT_KINDS: tuple[EventKind, ...] = (
+    "current",
+    "model",
+    "weights",
+    "job",
+    "finetune_settings",
+    "work",
+)
 
 
 @dataclass(frozen=True)
 class StateEvent:
+    """One change. ``cursor`` numbers every change of any kind (the change feed's cursor)."""
+
     kind: EventKind
     current: Current
     job_id: str | None = None
+    cursor: int = 0
+
+
+@dataclass(frozen=True)
+class Changes:
+    """What changed after a cursor: ``kinds`` (all kinds for a new client) up to ``cursor``;
+    ``revisions`` the cursor of each kind's latest change (0: never changed)."""
+
+    cursor: int
+    kinds: tuple[EventKind, ...]
+    revisions: dict[str, int]
 
 
 @dataclass(frozen=True)
@@ -137,8 +158,11 @@ class AppState:
         self._motions: dict[tuple[str, int, LossConfig], dict[int, np.ndarray]] = {}
         self._reference: dict[str, tuple[np.ndarray | None, str | None]] = {}
         self.jobs = JobRegistry()
-        self.work = WorkQueue()  # long work: trajectory pairs, extractions (app.work)
+        # long work: trajectory pairs, extractions (app.work); each step is a "work" change
+        self.work = WorkQueue(on_change=lambda job: self._emit("work", job_id=job.id))
         self._listeners: list[Callable[[StateEvent], None]] = []
+        self._cursor = 0
+        self._revisions: dict[str, int] = dict.fromkeys(EVENT_KINDS, 0)
         self._compute_gate = threading.Lock()
         self.last_compute_ms: dict[str, float] = {}
         first = seq if seq is not None else catalogue.ids()[0]
@@ -161,13 +185,31 @@ class AppState:
     def _emit(self, kind: EventKind, *, job_id: str | None = None) -> None:
         assert not self.lock._is_owned(), "events are sent after the lock is released"  # type: ignore[attr-defined]
         with self.lock:
-            event = StateEvent(kind, self._current, job_id)
+            self._cursor += 1
+            self._revisions[kind] = self._cursor
+            event = StateEvent(kind, self._current, job_id, self._cursor)
             listeners = list(self._listeners)
         for fn in listeners:
             try:
                 fn(event)
             except Exception:  # a broken listener must not break the request that changed state
                 log.exception("state listener failed on %s", kind)
+
+    @property
+    def cursor(self) -> int:
+        """The number of the latest change (any kind); a lock-free read for long-polls."""
+        return self._cursor
+
+    def changes_since(self, after: int | None) -> Changes:
+        """The kinds changed after cursor ``after`` (None, or a cursor from before a server
+        restart, i.e. above the current one: every kind)."""
+        with self.lock:
+            cursor, revisions = self._cursor, dict(self._revisions)
+        if after is None or after > cursor:
+            kinds = EVENT_KINDS
+        else:
+            kinds = tuple(k for k in EVENT_KINDS if revisions[k] > after)
+        return Changes(cursor, kinds, revisions)
 
     @property
     def compute_gate(self) -> threading.Lock:
@@ -552,10 +594,15 @@ class AppState:
         self._emit("job", job_id=job_id)
 
     # -- life cycle ------------------------------------------------------------------------------
+    def end_polls(self) -> None:
+        """Mark the state closed: open long-polls answer at once (the first step of a
+        shutdown, before the HTTP server waits for its connections)."""
+        self._closed.set()
+
     def close(self) -> None:
         """Mark the state closed (long-polls return) and stop the work queue; the services'
         threads are stopped by :meth:`app.services.Services.close`."""
-        self._closed.set()
+        self.end_polls()
         self.work.close()
 
     @property

@@ -77,7 +77,16 @@ class WorkJob:
 
 
 class WorkQueue:
-    def __init__(self, *, max_queued: int = MAX_QUEUED, name: str = "flowviz-work"):
+    def __init__(
+        self,
+        *,
+        max_queued: int = MAX_QUEUED,
+        name: str = "flowviz-work",
+        on_change: Callable[[WorkJob], None] | None = None,
+    ):
+        """``on_change(job)`` (a copy) is called after each step and when a job ends, in the
+        worker thread, outside the queue's lock."""
+        self._on_change = on_change
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._queue: deque[WorkJob] = deque()
@@ -246,6 +255,16 @@ class WorkQueue:
                     self._finish(job, "cancelled", reason="the server stopped")
                 else:
                     self._queue.append(job)  # round robin: one step per turn
+                changed = replace(job)
+            self._notify(changed)
+
+    def _notify(self, job: WorkJob) -> None:
+        if self._on_change is None:
+            return
+        try:
+            self._on_change(job)
+        except Exception:  # a broken listener must not stop the worker
+            log.exception("long job listener failed on %s", job.id)
 
     def _finish(self, job: WorkJob, state: WorkStateName, **fields) -> None:
         job.state = state

@@ -1,12 +1,13 @@
 // flowviz dashboard: every number and image comes from the REST API (docs/app.md).
-// The current frame is shared with the viser viewer through /api/current: this page
-// long-polls it (GET ?after=version) and writes it (PUT) when the user navigates.
+// All shared state (frame, sequence, weights, finetune settings, model, jobs) reaches this
+// page through one change feed, GET /api/changes (a long-poll: followChanges); the page
+// writes with PUT/POST and lets the feed bring the result back, as it does the viewer's.
 "use strict";
 
 const $ = (id) => document.getElementById(id);
 const ui = {
   seq: null, frame: 0, frames: 1, playing: false, version: 0, modelVersion: 0,
-  weightsRev: 0, pendingFrame: null, putting: false, jobTimer: null, viewNames: [],
+  weightsRev: 0, pendingFrame: null, putting: false, viewNames: [], cursor: null, showWeights: null,
   cameraViews: [], cameraFlow: null,  // null: the server's default, camera_flows[0]
 };
 
@@ -22,7 +23,9 @@ async function api(method, url, body) {
   try { data = text ? JSON.parse(text) : null; } catch (e) { data = { detail: text }; }
   if (!r.ok) {
     const d = data && data.detail;
-    const err = new Error(typeof d === "string" ? d : JSON.stringify(d));
+    // a validation error's detail is a list: show its messages, not the JSON
+    const listed = Array.isArray(d) ? d.map((x) => (x && x.msg) ? `${(x.loc || []).slice(1).join(".") || "request"}: ${x.msg}` : JSON.stringify(x)).join("; ") : null;
+    const err = new Error(typeof d === "string" ? d : listed || JSON.stringify(d));
     err.status = r.status;
     throw err;
   }
@@ -52,6 +55,7 @@ async function putCurrent(update) {
   try {
     const cur = await api("PUT", "/api/current", update);
     const changed = cur.version !== ui.version;
+    if (cur.seq !== ui.seq) await switchSequence(cur.seq);
     setFrameControls(cur);
     if (changed) await loadFrame();
   } catch (e) { showError(e); }
@@ -70,17 +74,70 @@ async function requestFrame(i) {
   ui.putting = false;
 }
 
-async function pollCurrent() {
+// ---------------------------------------------------------------- the change feed
+// One long-poll, GET /api/changes?after=CURSOR, brings every piece of shared state (the
+// frame and sequence, loss weights, finetune settings, model version, finetune job, long
+// jobs), whoever changed it: this page, the viewer or another client of the API.
+async function followChanges() {
   for (;;) {
+    let d;
     try {
-      const cur = await api("GET", `/api/current?after=${ui.version}&timeout=20`);
-      if (cur.version !== ui.version) {
-        setFrameControls(cur);
-        await loadFrame();
-      }
+      const after = ui.cursor === null ? "" : `after=${ui.cursor}&`;
+      d = await api("GET", `/api/changes?${after}timeout=20`);
     } catch (e) {
       await new Promise((r) => setTimeout(r, 1000));
+      continue;
     }
+    ui.cursor = d.cursor;
+    if (d.closing) { $("model-line").textContent = "the server stopped"; return; }
+    try { await applyChanges(d); } catch (e) { showError(e); }
+  }
+}
+
+async function applyChanges(d) {
+  const changed = new Set(d.changed);
+  let reload = false;
+  if (changed.has("current") && d.current.version !== ui.version) {
+    if (d.current.seq !== ui.seq) await switchSequence(d.current.seq);
+    setFrameControls(d.current);
+    reload = true;
+  }
+  if (changed.has("weights") && d.revisions.weights !== ui.weightsRev) {
+    ui.weightsRev = d.revisions.weights;
+    if (ui.showWeights) ui.showWeights(d.loss_weights);
+    reload = true;
+  }
+  if (changed.has("finetune_settings")) showFinetuneSettings(d.finetune_settings);
+  if (changed.has("model") && d.model.version !== ui.modelVersion) {
+    showModel(d.model);
+    reload = true;
+  } else if (changed.has("model")) showModel(d.model);
+  if (changed.has("job") && d.job) {
+    showJob(d.job);
+    $("ft-run").disabled = !["done", "failed", "discarded"].includes(d.job.state);
+  }
+  if (reload) await loadFrame();
+  else if (changed.has("work")) {
+    const job = d.work.find((j) => j.kind === "trajectory" && j.seq === ui.seq);
+    if (job) { await drawTrajectory(); showTrajectoryJob(job); }
+  }
+}
+
+async function switchSequence(seq) {
+  ui.seq = seq;
+  const detail = await api("GET", `/api/sequences/${seq}`);
+  buildViews(detail.views);
+  buildCameraViews(detail);
+}
+
+function showTrajectoryJob(job) {
+  if (["done", "failed", "cancelled"].includes(job.state)) return;
+  $("traj-status").textContent += ` · computing pair ${job.done}/${job.total}`;
+}
+
+function showFinetuneSettings(ft) {
+  for (const [id, v] of [["ft-steps", ft.steps], ["ft-lr", ft.lr], ["ft-sigma", ft.sigma_cells]]) {
+    if (document.activeElement !== $(id)) $(id).value = v;
   }
 }
 
@@ -234,8 +291,7 @@ async function computeTrajectory() {
       const t = await api("GET", `/api/sequences/${ui.seq}/trajectory?compute_to=${target}&wait=1`);
       await drawTrajectory();
       const job = t.job;
-      if (!job || ["done", "failed", "cancelled"].includes(job.state)) break;
-      $("traj-status").textContent += ` · computing ${job.done}/${job.total}`;
+      if (!job || ["done", "failed", "cancelled"].includes(job.state)) break;  // progress: the change feed
     }
   } catch (e) { showError(e); }
   $("traj-compute").disabled = false;
@@ -251,13 +307,19 @@ async function buildWeights() {
   const w = await api("GET", "/api/loss-weights");
   $("weights").innerHTML = Object.entries(w).map(([k, v]) =>
     `<div class="weight"><label for="w-${k}">${k}</label><input id="w-${k}" type="range" min="${LOG_MIN}" max="${LOG_MAX}" step="0.05" value="${toPos(+v)}" data-weight="${k}" title="log10 of the weight; far left = 0"><span id="wv-${k}" class="mono">${show(+v)}</span></div>`).join("");
+  ui.showWeights = (weights) => {  // the change feed: a weight set elsewhere moves its slider
+    for (const [k, v] of Object.entries(weights)) {
+      const input = $(`w-${k}`);
+      if (!input || document.activeElement === input) continue;
+      input.value = String(toPos(+v));
+      $(`wv-${k}`).textContent = show(+v);
+    }
+  };
   for (const input of document.querySelectorAll("[data-weight]")) {
     input.addEventListener("input", () => { $(`wv-${input.dataset.weight}`).textContent = show(toWeight(input.value)); });
     input.addEventListener("change", async () => {
-      try {
+      try {  // the change feed reloads the frame
         await api("PUT", "/api/loss-weights", { [input.dataset.weight]: toWeight(input.value) });
-        ui.weightsRev += 1;
-        await loadFrame();
       } catch (e) { showError(e); }
     });
   }
@@ -270,25 +332,8 @@ async function runFinetune() {
     const job = await api("POST", "/api/finetune", {
       steps: parseInt($("ft-steps").value, 10), lr: parseFloat($("ft-lr").value), sigma_cells: parseFloat($("ft-sigma").value),
     });
-    showJob(job);
-    watchJob(job.id);
+    showJob(job);  // the change feed follows it
   } catch (e) { $("ft-status").innerHTML = `<span class="err">${e.message}</span>`; $("ft-run").disabled = false; }
-}
-
-function watchJob(id) {
-  clearInterval(ui.jobTimer);
-  ui.jobTimer = setInterval(async () => {
-    try {
-      const job = await api("GET", `/api/jobs/${id}`);
-      showJob(job);
-      if (["done", "failed", "discarded"].includes(job.state)) {
-        clearInterval(ui.jobTimer);
-        $("ft-run").disabled = false;
-        await refreshModel();
-        await loadFrame();
-      }
-    } catch (e) { clearInterval(ui.jobTimer); $("ft-run").disabled = false; }
-  }, 400);
 }
 
 function showJob(job) {
@@ -326,7 +371,10 @@ function drawCurve(job) {
 }
 
 async function refreshModel() {
-  const m = await api("GET", "/api/model");
+  showModel(await api("GET", "/api/model"));
+}
+
+function showModel(m) {
   ui.modelVersion = m.version;
   const where = m.untrained ? "untrained weights" : m.checkpoint_path;
   $("model-line").textContent = `model v${m.version}${m.finetuned ? " (finetuned)" : ""} · ${where} · ${(m.parameters / 1e6).toFixed(2)} M params`;
@@ -334,7 +382,7 @@ async function refreshModel() {
 }
 
 async function resetModel() {
-  try { await api("POST", "/api/model/reset"); await refreshModel(); await loadFrame(); $("ft-status").textContent = "reset to the loaded checkpoint"; }
+  try { await api("POST", "/api/model/reset"); $("ft-status").textContent = "reset to the loaded checkpoint"; }
   catch (e) { showError(e); }
 }
 
@@ -379,13 +427,10 @@ async function main() {
   $("next").addEventListener("click", () => putCurrent({ step: 1 }));
   $("play").addEventListener("click", () => putCurrent({ playing: !ui.playing }));
   $("fps").addEventListener("change", () => putCurrent({ fps: parseFloat($("fps").value) }));
-  $("seq").addEventListener("change", async () => {
-    await putCurrent({ seq: $("seq").value });
-    const d = await api("GET", `/api/sequences/${ui.seq}`);
-    buildViews(d.views);
-    buildCameraViews(d);
-    await loadFrame();
-  });
+  $("seq").addEventListener("change", () => putCurrent({ seq: $("seq").value }));
+  for (const [id, key, parse] of [["ft-steps", "steps", parseInt], ["ft-lr", "lr", parseFloat], ["ft-sigma", "sigma_cells", parseFloat]]) {
+    $(id).addEventListener("change", () => api("PUT", "/api/finetune/settings", { [key]: parse($(id).value) }).catch(showError));
+  }
   $("camera-flow").addEventListener("change", () => { ui.cameraFlow = $("camera-flow").value; loadCameraViews(ui.frame); });
   $("traj-compute").addEventListener("click", computeTrajectory);
   $("ft-run").addEventListener("click", runFinetune);
@@ -396,7 +441,7 @@ async function main() {
     if (ev.key === "ArrowLeft") putCurrent({ step: -1 });
     if (ev.key === "ArrowRight") putCurrent({ step: 1 });
   });
-  pollCurrent();
+  followChanges();
 }
 
 main().catch((e) => { document.body.insertAdjacentHTML("afterbegin", `<p class="err">flowviz failed to start: ${e.message}</p>`); });

@@ -16,7 +16,7 @@ router = APIRouter(tags=["current"])
 POLL_S = 0.05
 
 
-def _out(state: AppState) -> CurrentOut:
+def current_out(state: AppState) -> CurrentOut:
     cur = state.current
     return CurrentOut(
         seq=cur.seq,
@@ -41,7 +41,7 @@ async def get_current(
         deadline = time.monotonic() + min(timeout, state.config.long_poll_max_s)
         while state.current.version <= after and time.monotonic() < deadline and not state.closed:
             await asyncio.sleep(POLL_S)
-    return _out(state)
+    return current_out(state)
 
 
 @router.put(
@@ -58,4 +58,4 @@ def put_current(body: CurrentUpdate, state: StateDep) -> CurrentOut:
         raise HTTPException(422, str(exc)) from None
     if body.step:
         state.step(body.step)
-    return _out(state)
+    return current_out(state)

@@ -28,8 +28,12 @@ def reset(state: StateDep) -> ModelOut:
     response_model=SaveOut,
     status_code=201,
     responses={
-        409: {"model": ErrorOut, "description": "exists, outside the save folder, bad suffix"},
-        422: {"model": ErrorOut, "description": "not a safe file name"},
+        409: {"model": ErrorOut, "description": "exists, or is the loaded checkpoint"},
+        422: {
+            "model": ErrorOut,
+            "description": "no name, not a safe file name, outside the save folder, not a "
+            "checkpoint suffix, no such folder, not writable",
+        },
         507: {"model": ErrorOut, "description": "disk full, or the save quota is reached"},
     },
 )

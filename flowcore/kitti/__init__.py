@@ -75,5 +75,6 @@ def open_kitti(root: str | Path, seq: str | int, *, require_scans: bool = True) 
         return s
     raise SequenceNotFoundError(
         f"{r}: not a KITTI root (expected sequences/ for odometry, training/ for tracking, "
-        "or DATE/DATE_drive_NNNN_sync/ for a raw drive, given as --seq DATE_drive_NNNN_sync)"
+        "or DATE/DATE_drive_NNNN_sync/ for a raw drive, whose sequence id is "
+        "DATE_drive_NNNN_sync)"
     )

@@ -124,7 +124,7 @@ def test_model_flow_without_a_camera_network_is_a_422(twin, twin_state):
     for view in CAMERA_VIEWS:
         r = twin.get(f"{BASE}/3/camera/{view}.png?flow=model")
         _error(r, 422, "no camera network")
-    assert "--camera-checkpoint" in r.json()["detail"]
+    assert "--" not in r.json()["detail"]  # API answers quote no CLI flag
 
 
 def test_image_view_is_the_current_frame(twin, twin_state):

@@ -96,7 +96,11 @@ def test_save_as_over_the_api(client, tmp_path):
     assert r.status_code == 201 and target.is_file()
     again = client.post("/api/model/save", json={"path": str(target)})
     assert again.status_code == 409 and "already exists" in again.json()["detail"]
-    assert client.post("/api/model/save", json={"path": str(tmp_path / "x.txt")}).status_code == 409
+    assert client.post("/api/model/save", json={"path": str(tmp_path / "x.txt")}).status_code == 422
+    outside = client.post("/api/model/save", json={"path": "/elsewhere/a.pt"})
+    assert outside.status_code == 422 and "outside the save folder" in outside.json()["detail"]
+    empty = client.post("/api/model/save", json={"path": ""})
+    assert empty.status_code == 422 and empty.json()["detail"].startswith("give a file name")
     assert client.post("/api/model/save", json={}).status_code == 422
 
 
