@@ -11,6 +11,7 @@ from app.routers import (
     camera,
     changes,
     current,
+    docs,
     extract,
     finetune,
     frames,
@@ -38,6 +39,8 @@ def create_app(
         version=__version__,
         description="Self-supervised scene flow on lidar grid maps and camera images: views, "
         "results, loss weights, finetuning.",
+        docs_url=None,  # served offline by app.routers.docs
+        redoc_url=None,
     )
     policy = policy or guard_policy(services.state.config)
     app.state.flowviz = services
@@ -56,10 +59,12 @@ def create_app(
         model,
         extract,
         page,
+        docs,
     ):
         app.include_router(r.router)
     install_error_handlers(app)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    app.mount(docs.ASSETS_URL, docs.assets(), name="docs-assets")
     app.add_middleware(RequestGuard, policy=policy)
     return app
 
