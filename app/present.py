@@ -20,6 +20,25 @@ from flowcore.conventions import yaw_of
 from flowcore.frame import Boxes
 from flowcore.pipeline import PairResult
 
+FLOW_GT_METRICS = ("epe_static_m", "epe_moving_m", "epe_all_m", "outlier_pct", "moving_iou_pct")
+
+
+def metrics_note(result: PairResult, reference_note: str | None) -> str | None:
+    """One sentence per group of metrics a pair lacks for want of ground truth: the flow
+    errors (only the synthetic twin has per-point flow), the boxes' IoU (no labels on both
+    frames), the reference motion (no poses)."""
+    notes = []
+    if "epe_static_m" not in result.metrics:
+        notes.append(
+            f"{', '.join(FLOW_GT_METRICS)} are absent: no per-point flow ground truth "
+            "(only the synthetic twin has it)"
+        )
+    if result.metrics.get("iou_pct") is None:
+        notes.append("iou_pct is null: no labelled boxes on both frames to propagate")
+    if reference_note is not None:
+        notes.append(f"no reference motion: {reference_note}")
+    return "; ".join(notes) or None
+
 
 def result_out(
     seq: str,
@@ -43,6 +62,7 @@ def result_out(
         reference_note=reference_note,
         losses=finite_dict(result.losses),
         metrics=finite_dict(result.metrics),
+        metrics_note=metrics_note(result, reference_note),
         timings_ms=finite_dict(result.timings_ms),
         views=available_views(result),
         model_version=model_version,

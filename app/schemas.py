@@ -132,6 +132,10 @@ class ResultOut(BaseModel):
     )
     losses: dict[str, float | None]
     metrics: dict[str, float | None]
+    metrics_note: str | None = Field(
+        default=None,
+        description="which metrics are absent or null for want of ground truth, and why",
+    )
     timings_ms: dict[str, float | None]
     views: list[str]
     model_version: int
@@ -188,6 +192,14 @@ class TrajectoryOut(BaseModel):
     computed_now: int
     complete: bool
     job: WorkOut | None = None
+    kiss_icp: TrackOut | None = Field(
+        default=None,
+        description="without reference poses: KISS-ICP's odometry on the same scans, as far "
+        "as the trajectory job registered them (null with the twin or other posed data)",
+    )
+    kiss_icp_note: str | None = Field(
+        default=None, description="why kiss_icp is null on a sequence without poses"
+    )
 
 
 # -- loss weights, finetune, model ------------------------------------------------------------

@@ -39,7 +39,7 @@ from app.config import ServeConfig
 from app.jobs import FinetuneJob, FinetuneSettings, JobRegistry
 from app.model_store import ModelStore
 from app.results import CachedPair, ResultKey
-from app.trajectory import Track, estimated_track, first_missing, reference_track
+from app.trajectory import KissTrack, Track, estimated_track, first_missing, reference_track
 from app.views import render_view
 from app.work import LEASE_S, WorkJob, WorkQueue
 from flowcore.camera.network import CameraNetwork
@@ -121,6 +121,9 @@ class ModelInfo:
 
 @dataclass(frozen=True)
 class TrajectoryView:
+    """``kiss_icp``: KISS-ICP's odometry, only for a sequence without reference poses (as
+    far as the trajectory job registered it); ``kiss_icp_note`` why it is None there."""
+
     seq: str
     n_frames: int
     estimated: Track
@@ -128,6 +131,8 @@ class TrajectoryView:
     reference_note: str | None
     computed_now: int
     complete: bool
+    kiss_icp: Track | None = None
+    kiss_icp_note: str | None = None
 
 
 class AppState:
@@ -157,6 +162,7 @@ class AppState:
         self._frames: OrderedDict[tuple[str, int], Frame] = OrderedDict()
         self._motions: dict[tuple[str, int, LossConfig], dict[int, np.ndarray]] = {}
         self._reference: dict[str, tuple[np.ndarray | None, str | None]] = {}
+        self._kiss: dict[str, KissTrack] = {}  # sequences without poses: KISS-ICP beside
         self.jobs = JobRegistry()
         # long work: trajectory pairs, extractions (app.work); each step is a "work" change
         self.work = WorkQueue(on_change=lambda job: self._emit("work", job_id=job.id))
@@ -525,24 +531,55 @@ class AppState:
         poses, note = self.reference_poses(seq)
         est = estimated_track(motions)
         ref = None if poses is None else reference_track(poses)
-        return TrajectoryView(seq, n, est, ref, note, computed, len(est.frames) == n)
+        kiss, kiss_note = None, None
+        if poses is None:
+            track = self.kiss_track(seq)
+            kiss = track.track()
+            kiss_note = track.note or (
+                None if kiss is not None else "not computed yet: compute the trajectory"
+            )
+        return TrajectoryView(
+            seq, n, est, ref, note, computed, len(est.frames) == n, kiss, kiss_note
+        )
+
+    def kiss_track(self, seq: str) -> KissTrack:
+        """KISS-ICP's odometry of ``seq`` (a sequence without reference poses)."""
+        with self.lock:
+            return self._kiss.setdefault(seq, KissTrack())
+
+    def _missing_pairs(self, seq: str, key, target: int) -> list[int]:
+        """The pairs in [1, target] whose network motion (under ``key``: sequence, model
+        version, weights) is missing or, without reference poses, whose frame KISS-ICP
+        has not registered yet."""
+        with self.lock:
+            known = dict(self._motions.get(key, {}))
+        kiss = self.kiss_track(seq) if self.reference_poses(seq)[0] is None else None
+        return [
+            i
+            for i in range(1, target + 1)
+            if i not in known or (kiss is not None and not kiss.stopped and kiss.count <= i)
+        ]
 
     def trajectory_job(self, seq: str, compute_to: int) -> WorkJob | None:
         """Queue (or renew) the job that computes the missing pairs up to ``compute_to`` with
-        the current model and weights; None when none is missing. One job per sequence,
-        model version and weights: a second client asking joins (and renews) it."""
+        the current model and weights (and, without reference poses, KISS-ICP's poses of
+        the same frames); None when none is missing. One job per sequence, model version
+        and weights: a second client asking joins (and renews) it. Each step is one pair
+        (a "work" change: progress per pair)."""
         self.check_frame(seq, compute_to)
         with self.lock:
             key = (seq, self._model_version, self._loss_config)
-            motions = self._motions.get(key, {})
-            missing = sum(1 for i in range(1, compute_to + 1) if i not in motions)
+
+        def left(target: int) -> int:
+            return len(self._missing_pairs(seq, key, target))
+
         existing = self.work.find("trajectory", key)
         if existing is not None:
             target = max(existing.target or 0, compute_to)
-            with self.lock:
-                motions = self._motions.get(key, {})
-                left = sum(1 for i in range(1, target + 1) if i not in motions)
-            return self.work.renew(existing.id, target=target, total=max(existing.done + left, 1))
+            return self.work.renew(
+                existing.id, target=target, total=max(existing.done + left(target), 1)
+            )
+        missing = left(compute_to)
         if missing == 0:
             return None
 
@@ -551,13 +588,18 @@ class AppState:
                 if (seq, self._model_version, self._loss_config) != key:
                     job.reason = "the model or the loss weights changed; ask again"
                     return True
-                known = dict(self._motions.get(key, {}))
-            i = first_missing(known, job.target + 1)
-            if i is None:
+            missing = self._missing_pairs(seq, key, job.target)
+            if not missing:
                 return True
-            self.pair(seq, i)
+            i = missing[0]
+            with self.lock:
+                has_motion = i in self._motions.get(key, {})
+            if not has_motion:
+                self.pair(seq, i)
+            if self.reference_poses(seq)[0] is None:
+                self.kiss_track(seq).extend_to(i, lambda k: self.frame(seq, k).points_lidar)
             job.done += 1
-            return first_missing({**known, i: None}, job.target + 1) is None
+            return not self._missing_pairs(seq, key, job.target)
 
         return self.work.submit(
             "trajectory",

@@ -231,7 +231,7 @@ function renderNumbers(r) {
   const metrics = Object.entries(r.metrics).map(([k, v]) => [k, fmt(v)]);
   const times = Object.entries(r.timings_ms).map(([k, v]) => [k, fmt(v)]);
   $("numbers").innerHTML =
-    `<b>fitted T_2_from_1</b>${table(rows)}<b>losses</b>${table(losses)}<b>metrics</b>${table(metrics)}<b>timings (ms)</b>${table(times)}<div class="dim">model v${r.model_version}</div>`;
+    `<b>fitted T_2_from_1</b>${table(rows)}<b>losses</b>${table(losses)}<b>metrics</b>${table(metrics)}${r.metrics_note ? `<div class="dim" id="metrics-note">${r.metrics_note}</div>` : ""}<b>timings (ms)</b>${table(times)}<div class="dim">model v${r.model_version}</div>`;
 }
 
 async function loadBoxes(frame) {
@@ -253,7 +253,7 @@ async function drawTrajectory() {
   const cv = $("trajectory");
   const ctx = cv.getContext("2d");
   ctx.clearRect(0, 0, cv.width, cv.height);
-  const tracks = [t.reference, t.estimated].filter((x) => x && x.positions.length);
+  const tracks = [t.reference, t.kiss_icp, t.estimated].filter((x) => x && x.positions.length);
   const pts = tracks.flatMap((tr) => tr.positions);
   if (!pts.length) return;
   // Top view like the grid images: x (forward) up, y (left) left.
@@ -269,6 +269,7 @@ async function drawTrajectory() {
     ctx.stroke();
   };
   if (t.reference) line(t.reference, "#bbbbbb", 2);
+  if (t.kiss_icp) line(t.kiss_icp, "#4dabf7", 2);  // without poses: KISS-ICP beside the network
   line(t.estimated, "#ff9f1a", 2);
   const mark = (tr, colour) => {
     const k = tr.frames.indexOf(ui.frame);
@@ -278,7 +279,8 @@ async function drawTrajectory() {
   };
   if (t.reference) mark(t.reference, "#ffffff");
   mark(t.estimated, "#ff9f1a");
-  $("traj-status").textContent = `estimated frames 0..${t.estimated.frames.length - 1} of ${t.frames - 1}${t.reference ? "" : " · no reference poses"}`;
+  const kiss = t.kiss_icp ? ` · KISS-ICP (blue) frames 0..${t.kiss_icp.frames.length - 1}` : t.kiss_icp_note ? ` · KISS-ICP: ${t.kiss_icp_note}` : "";
+  $("traj-status").textContent = `estimated (orange) frames 0..${t.estimated.frames.length - 1} of ${t.frames - 1}${t.reference ? "" : ` · no reference poses (${t.reference_note})${kiss}`}`;
 }
 
 async function computeTrajectory() {

@@ -82,6 +82,8 @@ async def trajectory(
         computed_now=0 if job is None else job.done,
         complete=t.complete,
         job=None if job is None else work_out(job),
+        kiss_icp=None if t.kiss_icp is None else track_out(t.kiss_icp),
+        kiss_icp_note=t.kiss_icp_note,
     )
 
 

@@ -43,6 +43,31 @@ def _cache_path(seq: Sequence, frames: range) -> Path:
     )
 
 
+class Registration:
+    """KISS-ICP (its default configuration) registering scans one at a time, in order:
+    for a caller that spreads a sequence over many steps (the app's trajectory job).
+    Raises ImportError without kiss-icp."""
+
+    def __init__(self) -> None:
+        from kiss_icp.config import load_config
+        from kiss_icp.kiss_icp import KissICP
+
+        self._odom = KissICP(load_config(None))
+        self._no_timestamps = np.zeros(0)  # per-point zeros would make deskewing divide by 0
+        self.count = 0
+
+    def add(self, points: np.ndarray) -> tuple[np.ndarray, float]:
+        """Register the next (N, >=3) scan: its (4, 4) float64 pose T_world_from_lidar
+        (world = the first scan) and the registration time in ms."""
+        xyz = np.asarray(points)[:, :3].astype(np.float64)
+        with stdout_to_stderr():  # its C++ core prints on fd 1, which may hold a JSON object
+            t0 = time.perf_counter()
+            self._odom.register_frame(xyz, self._no_timestamps)
+            ms = 1000.0 * (time.perf_counter() - t0)
+        self.count += 1
+        return self._odom.last_pose.copy(), ms
+
+
 def register(
     scans: Iterable[np.ndarray], *, on_scan: Callable[[], object] | None = None
 ) -> tuple[np.ndarray, list[float]]:
@@ -50,21 +75,14 @@ def register(
     float64 poses T_world_from_lidar (world = the first scan) and each scan's registration
     time in ms. ``on_scan`` is called after each (a progress bar). Raises ImportError
     without kiss-icp; non-finite poses are the caller's to judge."""
-    from kiss_icp.config import load_config
-    from kiss_icp.kiss_icp import KissICP
-
-    odom = KissICP(load_config(None))
-    no_timestamps = np.zeros(0)  # per-point times of zeros would make its deskewing divide by 0
+    registration = Registration()
     poses, ms = [], []
-    with stdout_to_stderr():  # its C++ core prints on fd 1, which may hold a JSON object
-        for pts in scans:
-            xyz = np.asarray(pts)[:, :3].astype(np.float64)
-            t0 = time.perf_counter()
-            odom.register_frame(xyz, no_timestamps)
-            ms.append(1000.0 * (time.perf_counter() - t0))
-            poses.append(odom.last_pose.copy())
-            if on_scan is not None:
-                on_scan()
+    for pts in scans:
+        pose, t_ms = registration.add(pts)
+        poses.append(pose)
+        ms.append(t_ms)
+        if on_scan is not None:
+            on_scan()
     return np.stack(poses), ms
 
 

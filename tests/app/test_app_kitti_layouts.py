@@ -46,6 +46,7 @@ def write_kitti(root: Path) -> Path:
     write_odometry_calib(d / "calib.txt", CALIB)
     write_times(d / "times.txt", np.arange(N) * 0.1)
     write_raw_drive_of(street, root, DRIVE)
+    write_odometry_calib(root / "sequences" / "12" / "calib.txt", CALIB)  # and no scans
     return root
 
 
@@ -76,7 +77,7 @@ def test_both_layouts_and_the_twins_are_listed(kitti_client):
     listed = {s["seq"]: s for s in kitti_client.get("/api/sequences").json()}
     assert listed["11"]["source"] == "kitti" and listed["11"]["current"]
     assert listed[DRIVE]["source"] == "kitti" and listed["twin-09"]["source"] == "twin"
-    assert len(listed) == 2 + 22
+    assert len(listed) == 3 + 22
 
 
 def test_a_sequence_without_poses_serves_frames_views_and_a_trajectory(kitti_client):
@@ -97,6 +98,43 @@ def test_a_sequence_without_poses_serves_frames_views_and_a_trajectory(kitti_cli
     t = t.json()
     assert t["reference"] is None and "poses/11.txt: does not exist" in t["reference_note"]
     assert t["estimated"]["frames"] == list(range(N)) and t["complete"]
+    # without poses the network's odometry comes beside KISS-ICP's, from the same job
+    assert t["kiss_icp"]["frames"] == list(range(N)) and t["kiss_icp_note"] is None
+    assert t["job"]["done"] == t["job"]["total"] == N - 1
+    assert np.isfinite(np.array(t["kiss_icp"]["positions"])).all()
+    # metrics that need ground truth are absent, and the result says why
+    note = body["metrics_note"]
+    assert "epe_static_m" in note and "no per-point flow ground truth" in note
+    assert "poses/11.txt: does not exist" in note
+
+
+def test_kiss_icp_is_only_beside_a_trajectory_without_poses(kitti_client):
+    c = kitti_client
+    t = c.get("/api/sequences/11/trajectory").json()
+    assert t["kiss_icp"] is None and "not computed yet" in t["kiss_icp_note"]
+    t = c.get(f"/api/sequences/{DRIVE}/trajectory", params={"compute_to": 2, "wait": 30}).json()
+    assert t["reference"] is not None and t["kiss_icp"] is None and t["kiss_icp_note"] is None
+
+
+def test_sequences_switch_without_a_restart(kitti_client):
+    c = kitti_client
+    listed = [s["seq"] for s in c.get("/api/sequences").json()]
+    assert {"11", "12", DRIVE, "twin-09"} <= set(listed)
+    for seq, frames in ((DRIVE, N), ("twin-09", None), ("11", N)):
+        r = c.put("/api/current", json={"seq": seq})
+        assert r.status_code == 200, r.text
+        cur = r.json()
+        assert (
+            cur["seq"] == seq and cur["frame"] == 1 and (frames is None or cur["frames"] == frames)
+        )
+        assert c.get("/api/changes").json()["current"]["seq"] == seq
+        current = {s["seq"]: s["current"] for s in c.get("/api/sequences").json()}
+        assert current[seq] and sum(current.values()) == 1
+        assert c.get(f"/api/sequences/{seq}/frames/1/result").status_code == 200
+    # a listed folder without scans: refused with one readable line, the frame stays put
+    r = c.put("/api/current", json={"seq": "12"})
+    assert r.status_code == 422 and "velodyne" in r.json()["detail"], r.text
+    assert c.get("/api/current").json()["seq"] == "11"
 
 
 def test_a_raw_drive_has_its_oxts_reference(kitti_client):
