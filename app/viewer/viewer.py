@@ -57,6 +57,7 @@ class Viewer:
             "weights": {"scene", "weights"},
             "finetune_settings": {"weights"},
             "job": {"job"},
+            "work": set(),  # trajectory progress: the tracks are redrawn with the next frame
         }[event.kind]
         with self._cv:
             self._pending |= kinds
