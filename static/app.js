@@ -545,10 +545,13 @@ function renderTrajectory() {
 async function drawTrajectory() {
   try { await fetchTrajectory(); } catch (e) { return; }
   renderTrajectory();
-  const t = ui.traj;
+  $("traj-status").textContent = trajStatus(ui.traj);
+}
+
+function trajStatus(t) {
   const n = t.estimated.frames.length;
   const kiss = t.kiss_icp ? ` · KISS-ICP (blue) frames 0..${t.kiss_icp.frames.length - 1}` : t.kiss_icp_note ? ` · KISS-ICP: ${t.kiss_icp_note}` : "";
-  $("traj-status").textContent = `estimated (orange) frames 0..${Math.max(n - 1, 0)} of ${t.frames - 1}` +
+  return `estimated (orange) frames 0..${Math.max(n - 1, 0)} of ${t.frames - 1}` +
     (t.reference ? "" : ` · no reference poses${ui.reference.note ? ` (${ui.reference.note})` : ""}${kiss}`);
 }
 
@@ -562,8 +565,7 @@ async function computeTrajectory() {
       const t = await fetchTrajectory(`compute_to=${target}&wait=0.5`);
       renderTrajectory();
       const job = t.job;
-      const n = t.estimated.frames.length;
-      let line = `estimated frames 0..${Math.max(n - 1, 0)} of ${t.frames - 1}`;
+      let line = trajStatus(t);
       if (job) line += ` · job ${job.id}: ${job.state}, pair ${job.done}/${job.total}${job.reason ? ` · ${job.reason}` : ""}`;
       $("traj-status").textContent = line;
       if (!job || ["done", "failed", "cancelled"].includes(job.state)) break;

@@ -17,7 +17,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 
 from app.deps import StateDep
-from app.present import job_out
+from app.present import finetune_terms_definition, job_out
 from app.routers.current import current_out
 from app.routers.trajectory import work_out
 from app.schemas import ChangesOut, FinetuneSettingsOut, LossWeightsOut, ModelOut
@@ -44,7 +44,9 @@ def changes_out(state: AppState, after: int | None) -> ChangesOut:
         loss_weights=LossWeightsOut(**state.loss_weights()),
         finetune_settings=FinetuneSettingsOut(steps=s.steps, lr=s.lr, sigma_cells=s.sigma_cells),
         model=ModelOut(**dataclasses.asdict(state.model_info())),
-        job=None if job is None else job_out(job),
+        job=None
+        if job is None
+        else job_out(job, terms_definition=finetune_terms_definition(state.pipeline())),
         work=[work_out(j) for j in work],
     )
 

@@ -98,16 +98,20 @@ def test_the_page_follows_the_shared_state_on_kitti_raw_and_twin(live_kitti):
             _text_has(page, "#metrics-note", "no per-point flow ground truth")
             _text_has(page, "#metrics-note", "poses/11.txt: does not exist")
 
-            # a weight set elsewhere moves the page's slider and reloads its images
+            # a weight set elsewhere moves the page's slider and reloads its numbers; the
+            # views do not depend on a weight's size (views_token), so no image reloads
+            wait_images(page, VIEWS)
             src = page.get_attribute("#view-scene_flow", "src")
+            numbers = page.inner_text("#numbers")
             assert api.put("/api/loss-weights", json={"w_spatial": 0.5}).status_code == 200
             page.wait_for_function(
                 "Math.abs(+document.getElementById('w-w_spatial').value - Math.log10(0.5)) < 0.03"
             )
             _text_has(page, "#wv-w_spatial", "0.50")
             page.wait_for_function(
-                "(old) => document.getElementById('view-scene_flow').src !== old", arg=src
+                "(old) => document.getElementById('numbers').innerText !== old", arg=numbers
             )
+            assert page.get_attribute("#view-scene_flow", "src") == src
             wait_images(page, VIEWS)
             assert live_kitti.viewer.gui.weight_sliders["w_spatial"].value == pytest.approx(
                 math.log10(0.5), abs=0.03
@@ -121,12 +125,12 @@ def test_the_page_follows_the_shared_state_on_kitti_raw_and_twin(live_kitti):
             _text_has(page, "#ft-status", f"job {job['id']}: done", timeout=180_000)
             _text_has(page, "#model-line", "model v1 (finetuned)")
             page.wait_for_function(
-                "document.getElementById('view-scene_flow').src.includes('m=1')", timeout=60_000
+                "document.getElementById('view-scene_flow').src.includes('t=m1-')", timeout=60_000
             )
             assert api.post("/api/model/reset").status_code == 200
             _text_has(page, "#model-line", "model v2 ")
             page.wait_for_function(
-                "document.getElementById('view-scene_flow').src.includes('m=2')", timeout=60_000
+                "document.getElementById('view-scene_flow').src.includes('t=m2-')", timeout=60_000
             )
             wait_images(page, VIEWS)
             assert state.model_version == 2
