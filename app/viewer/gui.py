@@ -23,7 +23,7 @@ from app.services import Services
 from app.state import LOSS_WEIGHT_FIELDS, MAX_FPS, MIN_FPS
 from app.viewer.camera_panel import CameraPanel
 from app.viewer.scene import POINT_COLOURINGS, SceneOptions
-from app.views import FLOW_VIEWS, LAYER_VIEWS, MASK_VIEWS
+from app.views import FLOW_VIEWS, LAYER_VIEWS, MASK_VIEWS, viewer_point_legend
 from flowcore.conventions import yaw_of
 from flowcore.pipeline import PairResult
 from flowcore.viz import FLOW_FULL_SCALE_CELLS, flow_legend
@@ -78,6 +78,7 @@ class ViewerGui:
             self.frame_info = gui.add_markdown(self._frame_line(cur.seq, cur.frame, n))
         with gui.add_folder("Scene"):
             self.point_colour = gui.add_dropdown("Points", POINT_COLOURINGS, initial_value="height")
+            self.point_legend = gui.add_markdown(point_legend_markdown())
             self.ground_view = gui.add_dropdown(
                 "Ground",
                 (*FLOW_VIEWS[:3], *MASK_VIEWS, *LAYER_VIEWS),
@@ -433,3 +434,16 @@ def job_markdown(job: FinetuneJob) -> str:
     if job.reason:
         lines += ["", f"*{job.reason}*"]
     return "\n".join(lines)
+
+
+def point_legend_markdown() -> str:
+    """The point colourings' legend (the page's "3D viewer colours" card says the same)."""
+    legend = viewer_point_legend()
+    motion = "; ".join(
+        f"{c['label'].split(':')[0]} `{c['colour']}`" for c in legend["motion mask"]["classes"]
+    )
+    h = legend["height"]
+    return (
+        f"*motion mask*: {motion} (moving = mask < 0.5 at the point's cell). "
+        f"*height*: turbo, {h['min']} to {h['max']} m lidar z"
+    )

@@ -144,3 +144,12 @@ def test_box_labels_follow_their_tracks_across_frames(viewer, state):
             label = labels[f"{boxes.cls[k]}-{int(boxes.track_id[k])}"]
             assert label.text == f"{boxes.cls[k]} {int(boxes.track_id[k])}"
             np.testing.assert_allclose(label.position[:2], boxes.centre_lidar[k, :2])
+
+
+def test_the_point_colours_have_a_legend(viewer):
+    from app.viewer.geometry import MOVING_RGB, STATIC_RGB
+
+    text = viewer.gui.point_legend.content
+    for rgb in (MOVING_RGB, STATIC_RGB):
+        assert "#{:02x}{:02x}{:02x}".format(*rgb) in text
+    assert "moving" in text and "static" in text and "height" in text
