@@ -176,7 +176,9 @@ def run_browser(
         _mount_reference(server.app, ref)
     pages = [("page", "/")] + ([("reference", "/reference/")] if ref is not None else [])
     n_frames = len(state.sequence(seq))
-    runs = [(name, path, viewer) for name, path in pages for viewer in (False, True)]
+    # interleaved (hidden: page, reference; shown: page, reference) so that the load of
+    # this shared machine drifts over the pairs compared, not between them
+    runs = [(name, path, viewer) for viewer in (False, True) for name, path in pages]
     need = 5 + len(runs) * (frames + 3)
     if n_frames < need:
         raise ValueError(f"sequence {seq} has {n_frames} frames; the browser runs need {need}")
