@@ -267,3 +267,12 @@ def test_playing_shows_the_fps_reached(page, live):
     page.click("#play")
     page.wait_for_function("document.getElementById('play').textContent === 'Play'", timeout=T)
     assert not live.state.current.playing
+
+
+def test_the_benchmarks_readiness_predicate_on_the_page(page, live):
+    from app.bench_browser import ALL_SHOWN_JS
+
+    wait_shown(page)
+    frame = live.state.current.frame
+    assert page.evaluate(ALL_SHOWN_JS, frame) is True
+    assert page.evaluate(ALL_SHOWN_JS, frame + 1) is False  # not the frame on screen
