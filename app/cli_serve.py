@@ -153,4 +153,4 @@ def run(args: argparse.Namespace) -> int:
     print(f"flowviz serve: loading sequence {seq} and the model ...", file=sys.stderr)
     # FlowvizError (bad root, bad checkpoint, bad camera checkpoint) -> one-line message, exit 2
     services = build_services(config)
-    return serve(services, config)
+    return serve(services, config, end_process=True)

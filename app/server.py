@@ -8,6 +8,7 @@ viewer, viser, the player and the prefetcher, in that order.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import threading
 import time
@@ -117,7 +118,12 @@ class AppServer:
         self.services.close()
 
 
-def serve(services: Services, config: ServeConfig) -> int:
+def serve(services: Services, config: ServeConfig, *, end_process: bool = False) -> int:
+    """Serve until Ctrl-C (or SIGTERM); 0 once both servers and every thread stopped.
+
+    ``end_process`` (``flowviz serve``): then end the process at once with ``os._exit``:
+    everything was stopped and flushed, and the interpreter's own teardown of torch, viser
+    and the loaded data takes seconds (2.5-6 s measured on this machine) for nothing."""
     server = AppServer(services, config)
     page, viewer = server.urls
     print(f"flowviz: dashboard   {page}", file=sys.stderr)
@@ -135,4 +141,9 @@ def serve(services: Services, config: ServeConfig) -> int:
     finally:
         server.stop()
         print("flowviz: stopped", file=sys.stderr)
+    if end_process:
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     return 0

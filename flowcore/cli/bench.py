@@ -1,5 +1,6 @@
-"""``flowviz bench grid|model|app|sim|load|extract --json``: medians with a side-by-side
-reference and ratio; ``load`` is the server under load (``app.bench_load``); ``extract``
+"""``flowviz bench grid|model|app|sim|load|shutdown|extract --json``: medians with a
+side-by-side reference and ratio; ``load`` is the server under load (``app.bench_load``);
+``shutdown`` is Ctrl-C with a page's long-polls open (``app.bench_shutdown``); ``extract``
 is the recursive extraction's mover recall and precision over a sequence
 (``flowviz bench extract --seq 09 --frames A:B:STEP --modality grid|camera --flow SRC``,
 flowcore.bench.extract; ``--flow`` repeatable or comma-separated, default every source
@@ -25,6 +26,7 @@ BENCHES = {
     "train": "flowcore.bench.train",
     "app": "app.bench",
     "load": "app.bench_load",
+    "shutdown": "app.bench_shutdown",
     "extract": "flowcore.bench.extract",
 }
 # flow sources of ``bench extract``; "teacher" (DESIGN.md) is not offered: no teacher flow

@@ -226,6 +226,17 @@ def test_bench_reports_switch_times_and_a_profile(monkeypatch):
     assert out["reference"]["uncached_ms"] == 300.0
 
 
+@pytest.mark.slow
+def test_bench_shutdown_runs_the_reference_beside(monkeypatch):
+    """One run each: ours answers the polls (200, no traceback), the reference cuts them."""
+    import app.bench_shutdown as bench
+
+    out = bench.run(repeats=1)
+    assert out["flowviz"]["poll_status"] == ["200"] and not out["flowviz"]["traceback"]
+    assert out["reference"]["poll_status"] == ["500"] and out["reference"]["traceback"]
+    assert out["flowviz"]["returncodes"] == [0] and out["ratio"] > 0
+
+
 SERVE_SCRIPT = r"""
 import dataclasses, sys
 sys.path.insert(0, {fixtures!r})
@@ -233,7 +244,7 @@ from appfixtures import make_services
 from app.server import serve
 services = make_services()
 config = dataclasses.replace(services.state.config, port={port}, viser_port={viser_port})
-sys.exit(serve(services, config))
+sys.exit(serve(services, config, end_process=True))  # as flowviz serve
 """
 
 
