@@ -312,7 +312,7 @@ async function buildWeights() {
   ui.showWeights = (weights) => {  // the change feed: a weight set elsewhere moves its slider
     for (const [k, v] of Object.entries(weights)) {
       const input = $(`w-${k}`);
-      if (!input || document.activeElement === input) continue;
+      if (!input) continue;
       input.value = String(toPos(+v));
       $(`wv-${k}`).textContent = show(+v);
     }
