@@ -17,7 +17,7 @@ import httpx
 import numpy as np
 import pytest
 from appfixtures import small_pipeline
-from test_app_browser import ARGS, CHROMIUM, free_port, wait_images
+from test_app_browser import ARGS, CHROMIUM, SCREENSHOTS, free_port, wait_images
 from test_app_kitti_layouts import DRIVE, N, write_kitti
 
 pytestmark = [
@@ -135,6 +135,8 @@ def test_the_page_follows_the_shared_state_on_kitti_raw_and_twin(live_kitti):
             page.click("#traj-compute")
             _text_has(page, "#traj-status", "KISS-ICP (blue) frames 0..1", timeout=120_000)
             _text_has(page, "#traj-status", "no reference poses")
+            SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+            page.locator("#side").screenshot(path=str(SCREENSHOTS / "kitti11-noposes-side.png"))
 
             # -- a raw drive: switched from the page's dropdown --------------------------
             page.select_option("#seq", DRIVE)
