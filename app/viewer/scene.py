@@ -21,6 +21,7 @@ from flowcore.pipeline import PairResult
 BOX_COLOURS = {"last": (40, 110, 255), "current": (255, 40, 40), "propagated": (40, 220, 90)}
 ESTIMATED_RGB = (255, 170, 0)
 REFERENCE_RGB = (235, 235, 235)
+KISS_ICP_RGB = (77, 171, 247)  # without reference poses: KISS-ICP's odometry, as on the page
 POINT_COLOURINGS = ("height", "motion mask")
 
 
@@ -146,6 +147,7 @@ class SceneView:
         for name, track, rgb in (
             ("estimated", est, ESTIMATED_RGB),
             ("reference", ref, REFERENCE_RGB),
+            ("kiss_icp", trajectory.kiss_icp, KISS_ICP_RGB),
         ):
             path = f"/trajectory/{name}"
             if track is None or len(track.frames) < 2:

@@ -4,6 +4,7 @@ with a reason) and a raw drive (poses from oxts: the reference is there)."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -48,6 +49,52 @@ def write_kitti(root: Path) -> Path:
     write_raw_drive_of(street, root, DRIVE)
     write_odometry_calib(root / "sequences" / "12" / "calib.txt", CALIB)  # and no scans
     return root
+
+
+@pytest.fixture
+def kitti_services(tmp_path):
+    root = write_kitti(tmp_path / "kitti")
+    config = ServeConfig(
+        seq="11",
+        data_root=root,
+        cache=CacheLimits(max_entries=16, max_mb=256.0),
+        save_dir=tmp_path,
+    )
+    services = build_services(
+        config,
+        pipeline=small_pipeline(),
+        origin=ModelOrigin(None, untrained=True),
+        camera_network=None,
+    )
+    yield services
+    services.close()
+
+
+def test_the_viewer_draws_kiss_icp_beside_the_estimate(kitti_services):
+    import socket
+
+    import viser
+
+    from app.viewer.viewer import Viewer
+
+    state = kitti_services.state
+    job = state.trajectory_job("11", N - 1)
+    deadline = time.monotonic() + 120
+    while not state.work.get(job.id).finished and time.monotonic() < deadline:
+        time.sleep(0.05)
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+    viewer = Viewer(kitti_services, server, start_thread=False)
+    try:
+        viewer.apply({"current", "scene"})
+        nodes = server.scene._handle_from_node_name
+        assert "/trajectory/kiss_icp" in nodes and nodes["/trajectory/kiss_icp"].visible
+        assert not nodes["/trajectory/reference"].visible  # no poses
+    finally:
+        viewer.close()
+        server.stop()
 
 
 @pytest.fixture
