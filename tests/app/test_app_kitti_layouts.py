@@ -195,3 +195,35 @@ def test_a_raw_drive_has_its_oxts_reference(kitti_client):
     t = c.get(f"/api/sequences/{DRIVE}/trajectory", params={"compute_to": 2, "wait": 30}).json()
     assert t["reference_note"] is None and len(t["reference"]["frames"]) == N
     np.testing.assert_allclose(t["reference"]["positions"][3], [3.0, 0.0, 0.0], atol=0.05)
+
+
+def test_real_scans_without_poses_get_kiss_icp_beside_the_network(shared_kitti, tmp_path):
+    """The five real KITTI scans as odometry sequence 13 (no poses): the trajectory job
+    registers them with KISS-ICP; the car moves ~0.1 m and turns ~0.4-0.5 deg a frame."""
+    from flowcore.kitti.formats import read_velodyne_bin
+
+    raw = sorted((shared_kitti / "raw_scans/velodyne_points/data").glob("*.bin"))
+    d = tmp_path / "kitti" / "sequences" / "13"
+    for i, src in enumerate(raw):
+        write_velodyne_bin(d / "velodyne" / f"{i:06d}.bin", read_velodyne_bin(src))
+    write_odometry_calib(d / "calib.txt", CALIB)
+    config = ServeConfig(seq="13", data_root=tmp_path / "kitti", save_dir=tmp_path)
+    services = build_services(
+        config,
+        pipeline=small_pipeline(),
+        origin=ModelOrigin(None, untrained=True),
+        camera_network=None,
+    )
+    try:
+        c = TestClient(create_app(services), base_url="http://127.0.0.1")
+        last = len(raw) - 1
+        t = c.get("/api/sequences/13/trajectory", params={"compute_to": last, "wait": 30}).json()
+        assert t["job"]["state"] == "done" and t["reference"] is None
+        assert t["estimated"]["frames"] == t["kiss_icp"]["frames"] == list(range(len(raw)))
+        xy = np.array(t["kiss_icp"]["positions"])[:, :2]
+        steps = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+        assert (0.03 < steps).all() and (steps < 0.3).all(), steps
+        turned = abs(np.degrees(t["kiss_icp"]["yaw_rad"][-1]))
+        assert 0.8 < turned < 3.0, turned  # ~0.45 deg a frame over 4 frames
+    finally:
+        services.close()
