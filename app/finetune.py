@@ -4,36 +4,80 @@ The copy is finetuned by :func:`flowcore.train.finetune.finetune_pair` (which ro
 step that goes NaN or spikes) while the served model keeps answering requests; when the job
 ends, the tuned copy is installed unless the model changed meanwhile (a Reset), in which
 case the job is "discarded". The loaded checkpoint file is never touched.
+
+:class:`Finetuner` is the service the routes and the viewer call; the job records live in
+the state (:meth:`app.state.AppState.create_job`, :meth:`~app.state.AppState.update_job`).
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
-from typing import TYPE_CHECKING
 
+from app.jobs import FinetuneJob, FinetuneSettings
+from app.state import AppState, NoPair
 from flowcore.train.finetune import finetune_pair
 
-if TYPE_CHECKING:
-    from app.state import AppState
-
 log = logging.getLogger("flowviz.app")
+
+
+class Finetuner:
+    """Starts finetune jobs on the state's model, one thread per job."""
+
+    def __init__(self, state: AppState):
+        self._state = state
+
+    def start(
+        self,
+        *,
+        seq: str | None = None,
+        frame: int | None = None,
+        settings: FinetuneSettings | None = None,
+    ) -> FinetuneJob:
+        """Queue K finetune steps on the pair ending at ``frame`` (default: the current one);
+        NoPair for frame 0, JobConflict while a job runs."""
+        state = self._state
+        cur = state.current
+        seq = cur.seq if seq is None else seq
+        frame = cur.frame if frame is None else frame
+        state.check_frame(seq, frame)
+        if frame == 0:
+            raise NoPair(f"frame 0 of sequence {seq!r} has no previous frame to finetune on")
+        job = state.create_job(seq, frame, settings)
+        threading.Thread(
+            target=run_finetune_job, args=(state, job.id), name=f"finetune-{job.id}", daemon=True
+        ).start()
+        return job
 
 
 def run_finetune_job(state: AppState, job_id: str) -> None:
     job = state.job(job_id)
     assert job is not None
     try:
+        state.update_job(job_id, state="running", phase="copying the model, gridding the pair")
         model, version = state.model_copy()
         pipeline = state.pipeline()
         frame_1 = state.frame(job.seq, job.frame - 1)
         frame_2 = state.frame(job.seq, job.frame)
-        state.update_job(job_id, state="running", model_version_before=version)
+        state.update_job(job_id, model_version_before=version)
         curve: list[dict[str, float]] = []
+        # share of a step each phase starts at (the loss before counts into step 1)
+        starts = {"loss before": 0.1, "forward + backward": 0.3, "loss after": 0.75}
+
+        def on_phase(step: int, name: str) -> None:
+            label = name if step == 0 else f"step {step}/{job.settings.steps}: {name}"
+            state.update_job(job_id, phase=label, step_fraction=starts.get(name, 0.0))
 
         def on_step(step: int, terms: dict[str, float]) -> None:
             curve.append({"step": float(step), **terms})
-            state.update_job(job_id, steps_done=step, terms_after=dict(terms), curve=list(curve))
+            state.update_job(
+                job_id,
+                steps_done=step,
+                step_fraction=0.0,
+                terms_after=dict(terms),
+                curve=list(curve),
+            )
 
         s = job.settings
         report = finetune_pair(
@@ -46,6 +90,7 @@ def run_finetune_job(state: AppState, job_id: str) -> None:
             lr=s.lr,
             sigma_cells=s.sigma_cells,
             on_step=on_step,
+            on_phase=on_phase,
         )
         installed = (
             state.install_model(model, based_on_version=version)
@@ -67,10 +112,16 @@ def run_finetune_job(state: AppState, job_id: str) -> None:
             if installed is not None
             else "the model was reset or replaced while this job ran; its result was dropped",
             model_version_after=installed,
+            phase=None,
+            step_fraction=0.0,
             finished_s=time.time(),
         )
     except Exception as exc:
         log.exception("finetune job %s failed", job_id)
         state.update_job(
-            job_id, state="failed", error=f"{type(exc).__name__}: {exc}", finished_s=time.time()
+            job_id,
+            state="failed",
+            error=f"{type(exc).__name__}: {exc}",
+            phase=None,
+            finished_s=time.time(),
         )

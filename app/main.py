@@ -9,7 +9,9 @@ from app.config import ServeConfig
 from app.errors import install_error_handlers
 from app.routers import (
     camera,
+    changes,
     current,
+    docs,
     extract,
     finetune,
     frames,
@@ -23,23 +25,25 @@ from app.routers import (
 )
 from app.routers.page import STATIC_DIR
 from app.security import GuardPolicy, RequestGuard
-from app.state import AppState
+from app.services import Services
 from flowcore import __version__
 
 
 def create_app(
-    state: AppState, *, viewer_port: int | None = None, policy: GuardPolicy | None = None
+    services: Services, *, viewer_port: int | None = None, policy: GuardPolicy | None = None
 ) -> FastAPI:
-    """The app; ``policy`` (default: from ``state.config``: its host, ``allow_hosts`` and
+    """The app around ``services``; ``policy`` (default: from the state's config: its host, ``allow_hosts`` and
     token) is the request guard of :mod:`app.security`."""
     app = FastAPI(
         title="flowviz",
         version=__version__,
         description="Self-supervised scene flow on lidar grid maps and camera images: views, "
         "results, loss weights, finetuning.",
+        docs_url=None,  # served offline by app.routers.docs
+        redoc_url=None,
     )
-    policy = policy or guard_policy(state.config)
-    app.state.flowviz = state
+    policy = policy or guard_policy(services.state.config)
+    app.state.flowviz = services
     app.state.viewer_port = viewer_port
     for r in (
         health,
@@ -48,16 +52,19 @@ def create_app(
         camera,
         trajectory,
         current,
+        changes,
         legend,
         loss_weights,
         finetune,
         model,
         extract,
         page,
+        docs,
     ):
         app.include_router(r.router)
     install_error_handlers(app)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    app.mount(docs.ASSETS_URL, docs.assets(), name="docs-assets")
     app.add_middleware(RequestGuard, policy=policy)
     return app
 

@@ -132,8 +132,27 @@ class ResultOut(BaseModel):
     )
     losses: dict[str, float | None]
     metrics: dict[str, float | None]
+    metrics_note: str | None = Field(
+        default=None,
+        description="which metrics are absent or null for want of ground truth, and why",
+    )
     timings_ms: dict[str, float | None]
     views: list[str]
+    view_notes: dict[str, str] = Field(
+        default_factory=dict,
+        description="view name -> why the view shows no information (the occlusion mask "
+        "with occlusion off: 1 everywhere)",
+    )
+    views_token: str = Field(
+        default="",
+        description="changes exactly when the pair's views do (model version, loss settings "
+        "other than the weights' magnitudes): a client keeps images whose token it has",
+    )
+    losses_definition: str = Field(
+        default="",
+        description="what ``losses`` are: the objective's terms on the full-resolution flow "
+        "of the whole grid, one level, weight 1 (not the finetune job's training objective)",
+    )
     model_version: int
 
 
@@ -145,6 +164,16 @@ class BoxOut(BaseModel):
     cls: str
 
 
+class BoxDropOut(BaseModel):
+    track_id: int
+    cls: str
+    centre_lidar: list[float | None] = Field(description="frame i-1's lidar frame, metres")
+    reason: Literal["off_grid", "no_occupied_cell", "no_cell"]
+    detail: str
+    cells: int = Field(description="grid cells under the box's footprint")
+    occupied_cells: int = Field(description="of them, cells holding reflections")
+
+
 class BoxesOut(BaseModel):
     seq: str
     frame: int
@@ -152,6 +181,15 @@ class BoxesOut(BaseModel):
     current: list[BoxOut] = Field(description="frame i's labels, in frame i's lidar frame (red)")
     propagated: list[BoxOut] = Field(
         description="frame i-1's boxes moved by the flow, in frame i's lidar frame (green)"
+    )
+    dropped: list[BoxDropOut] = Field(
+        default_factory=list,
+        description="frame i-1's boxes NOT propagated, each with the reason (off the grid)",
+    )
+    notes: list[BoxDropOut] = Field(
+        default_factory=list,
+        description="propagated boxes moved on weak support (no occupied cell in the box: "
+        "the mean flow of its empty cells; or no cell of the grid at all: not moved)",
     )
 
 
@@ -188,6 +226,14 @@ class TrajectoryOut(BaseModel):
     computed_now: int
     complete: bool
     job: WorkOut | None = None
+    kiss_icp: TrackOut | None = Field(
+        default=None,
+        description="without reference poses: KISS-ICP's odometry on the same scans, as far "
+        "as the trajectory job registered them (null with the twin or other posed data)",
+    )
+    kiss_icp_note: str | None = Field(
+        default=None, description="why kiss_icp is null on a sequence without poses"
+    )
 
 
 # -- loss weights, finetune, model ------------------------------------------------------------
@@ -239,10 +285,24 @@ class JobOut(BaseModel):
     error: str | None
     model_version_before: int | None
     model_version_after: int | None
+    phase: str | None = Field(
+        default=None,
+        description="what the job does now (preparing, loss before, step k: forward / "
+        "backward / loss after); progress counts the phases, so it moves from the first",
+    )
+    terms_definition: str = Field(
+        default="",
+        description="what terms_before / terms_after are: the training objective (pyramid "
+        "levels weighted by pyramid_weights, over the tiles) - not the Numbers' losses",
+    )
 
 
 class SaveRequest(Strict):
-    path: str = Field(min_length=1, max_length=4096, description="a new .pt file; never overwrites")
+    path: str = Field(
+        max_length=4096,
+        description="a new .pt file in the save folder; never overwrites (an empty name is a "
+        "422 saying so)",
+    )
 
 
 class SaveOut(BaseModel):
@@ -309,6 +369,30 @@ class ExtractLevelOut(BaseModel):
     gt_static_fraction: float | None
 
 
+class ExtractGtLevelOut(BaseModel):
+    level: int
+    target: int | None = Field(description="0 static world (level 0), agent id, or null")
+    iou: float = Field(description="IoU with the target's cells (pixels)")
+    recall: float = Field(description="share of the target's cells (pixels) in the level")
+    matched: bool | None = Field(description="IoU >= 0.5 with a counted mover (level 0: null)")
+
+
+class ExtractGtScoresOut(BaseModel):
+    """The levels against the twin's ground truth, counted as ``flowviz bench extract``
+    counts them (flowcore.bench.extract.level_scores)."""
+
+    levels: list[ExtractGtLevelOut]
+    n_movers: int = Field(description="ground-truth movers of at least min_gt cells (pixels)")
+    n_matched: int
+    recall_at_0_5: float | None = Field(alias="recall_at_0.5", serialization_alias="recall_at_0.5")
+    min_gt: int
+
+    model_config = ConfigDict(populate_by_name=True)
+
+
+GT_SCORES_DOC = "the levels against ground truth (the twin only; null elsewhere)"
+
+
 class ExtractOut(BaseModel):
     seq: str
     frame: int
@@ -324,6 +408,7 @@ class ExtractOut(BaseModel):
     n_weighted_cells: int
     n_unexplained_cells: int
     mask_url: str = Field(description="PNG of the levels in their colours (frame 1's grid)")
+    gt_scores: ExtractGtScoresOut | None = Field(default=None, description=GT_SCORES_DOC)
 
 
 class CameraExtractMotionOut(BaseModel):
@@ -390,7 +475,39 @@ class CameraExtractOut(BaseModel):
     n_unexplained_cells: int
     mask_url: str = Field(description="PNG of the levels in their colours (frame i-1's pixels)")
     image: CameraImageOut
+    gt_scores: ExtractGtScoresOut | None = Field(default=None, description=GT_SCORES_DOC)
+
+
+class LegendOut(BaseModel):
+    grid: dict = Field(description="extent_m, cell_m, cells per side and the orientation")
+    flow_full_scale_cells: float
+    flow_full_scale_m_per_frame: float
+    camera_flow_full_scale_px: float
+    views: dict[str, dict] = Field(
+        description="per view: kind, caption, legend (its colour bar PNG), unit, min, max, "
+        "ticks (pos 0..1, value), masks' zero / one meaning, note"
+    )
+    viewer_points: dict[str, dict] = Field(description="the 3D viewer's point colourings")
 
 
 class ErrorOut(BaseModel):
     detail: str | list | dict
+
+
+# -- the change feed --------------------------------------------------------------------------
+class ChangesOut(BaseModel):
+    """GET /api/changes: the shared state every client follows, and what changed."""
+
+    cursor: int = Field(description="pass as ?after= to wait for the next change")
+    changed: list[str] = Field(
+        description="kinds changed since ?after (every kind without it): current, model, "
+        "weights, job, finetune_settings, work"
+    )
+    revisions: dict[str, int] = Field(description="the cursor of each kind's latest change")
+    closing: bool = Field(description="the server is shutting down: stop polling")
+    current: CurrentOut
+    loss_weights: LossWeightsOut  # type: ignore[valid-type]
+    finetune_settings: FinetuneSettingsOut
+    model: ModelOut
+    job: JobOut | None = Field(description="the newest finetune job")
+    work: list[WorkOut] = Field(description="the long jobs not finished, and the newest one")

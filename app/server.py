@@ -8,6 +8,7 @@ viewer, viser, the player and the prefetcher, in that order.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import threading
 import time
@@ -18,16 +19,31 @@ import viser
 from app import viser_guard
 from app.config import ServeConfig
 from app.main import create_app, guard_policy
-from app.state import AppState
+from app.services import Services
 from app.viewer.viewer import Viewer
 
 log = logging.getLogger("flowviz.app")
 GRACEFUL_SHUTDOWN_S = 2
 
 
+class _Uvicorn(uvicorn.Server):
+    """uvicorn that ends the open long-polls first when it is asked to stop (Ctrl-C,
+    SIGTERM, :meth:`AppServer.stop`): they answer ``closing`` at once instead of being
+    cancelled after the graceful timeout (an HTTP 500 and a CancelledError traceback)."""
+
+    def __init__(self, config: uvicorn.Config, on_exit):
+        super().__init__(config)
+        self._on_exit = on_exit
+
+    def handle_exit(self, sig, frame) -> None:
+        self._on_exit()
+        super().handle_exit(sig, frame)
+
+
 class AppServer:
-    def __init__(self, state: AppState, config: ServeConfig):
-        self.state = state
+    def __init__(self, services: Services, config: ServeConfig):
+        self.services = services
+        self.state = services.state
         self.config = config
         # The viewer's websocket is checked like the API (Host, Origin, token) when viser's
         # handshake can be reached (app.viser_guard); otherwise it is bound to loopback.
@@ -43,9 +59,9 @@ class AppServer:
                 "to 127.0.0.1 only",
                 viser.__version__,
             )
-        self.viewer = Viewer(state, self.viser)
-        self.app = create_app(state, viewer_port=self.viewer_port, policy=guard_policy(config))
-        self.uvicorn = uvicorn.Server(
+        self.viewer = Viewer(services, self.viser)
+        self.app = create_app(services, viewer_port=self.viewer_port, policy=guard_policy(config))
+        self.uvicorn = _Uvicorn(
             uvicorn.Config(
                 self.app,
                 host=config.host,
@@ -54,7 +70,8 @@ class AppServer:
                 access_log=False,
                 # Open pages hold long-polls (up to 30 s): they must not delay Ctrl-C.
                 timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
-            )
+            ),
+            on_exit=self.state.end_polls,
         )
         self._thread: threading.Thread | None = None
 
@@ -92,16 +109,22 @@ class AppServer:
         self.uvicorn.run()  # installs the SIGINT/SIGTERM handlers; returns on Ctrl-C
 
     def stop(self) -> None:
+        self.state.end_polls()
         self.uvicorn.should_exit = True
         if self._thread is not None:
             self._thread.join(timeout=10.0)
         self.viewer.close()
         self.viser.stop()
-        self.state.close()
+        self.services.close()
 
 
-def serve(state: AppState, config: ServeConfig) -> int:
-    server = AppServer(state, config)
+def serve(services: Services, config: ServeConfig, *, end_process: bool = False) -> int:
+    """Serve until Ctrl-C (or SIGTERM); 0 once both servers and every thread stopped.
+
+    ``end_process`` (``flowviz serve``): then end the process at once with ``os._exit``:
+    everything was stopped and flushed, and the interpreter's own teardown of torch, viser
+    and the loaded data takes seconds (2.5-6 s measured on this machine) for nothing."""
+    server = AppServer(services, config)
     page, viewer = server.urls
     print(f"flowviz: dashboard   {page}", file=sys.stderr)
     print(f"flowviz: 3D viewer   {viewer}", file=sys.stderr)
@@ -118,4 +141,9 @@ def serve(state: AppState, config: ServeConfig) -> int:
     finally:
         server.stop()
         print("flowviz: stopped", file=sys.stderr)
+    if end_process:
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     return 0

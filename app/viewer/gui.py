@@ -19,10 +19,11 @@ import viser
 from app.jobs import MAX_FINETUNE_STEPS, FinetuneJob, JobConflict
 from app.model_store import SaveRefused
 from app.schemas import EXTRACT_MAX_DEPTH
-from app.state import LOSS_WEIGHT_FIELDS, MAX_FPS, MIN_FPS, AppState
+from app.services import Services
+from app.state import LOSS_WEIGHT_FIELDS, MAX_FPS, MIN_FPS
 from app.viewer.camera_panel import CameraPanel
 from app.viewer.scene import POINT_COLOURINGS, SceneOptions
-from app.views import FLOW_VIEWS, LAYER_VIEWS, MASK_VIEWS
+from app.views import FLOW_VIEWS, LAYER_VIEWS, MASK_VIEWS, viewer_point_legend
 from flowcore.conventions import yaw_of
 from flowcore.pipeline import PairResult
 from flowcore.viz import FLOW_FULL_SCALE_CELLS, flow_legend
@@ -52,10 +53,11 @@ def slider_to_weight(position: float) -> float:
 
 class ViewerGui:
     def __init__(
-        self, server: viser.ViserServer, state: AppState, *, on_scene_option: Callable[[], None]
+        self, server: viser.ViserServer, services: Services, *, on_scene_option: Callable[[], None]
     ):
         self.server = server
-        self.state = state
+        self.services = services
+        self.state = state = services.state
         self._on_scene_option = on_scene_option
         self._local = threading.local()
         self._shown: dict[str, np.ndarray] = {}
@@ -76,6 +78,7 @@ class ViewerGui:
             self.frame_info = gui.add_markdown(self._frame_line(cur.seq, cur.frame, n))
         with gui.add_folder("Scene"):
             self.point_colour = gui.add_dropdown("Points", POINT_COLOURINGS, initial_value="height")
+            self.point_legend = gui.add_markdown(point_legend_markdown())
             self.ground_view = gui.add_dropdown(
                 "Ground",
                 (*FLOW_VIEWS[:3], *MASK_VIEWS, *LAYER_VIEWS),
@@ -119,7 +122,7 @@ class ViewerGui:
                     self.images[name] = gui.add_image(blank, label=name, format="jpeg")
             with tabs.add_tab("Camera"):
                 self.camera = CameraPanel(
-                    gui, on_change=on_scene_option, flows=state.camera.flow_sources
+                    gui, on_change=on_scene_option, flows=services.camera.flow_sources
                 )
         with gui.add_folder("Loss weights"):
             weights = state.loss_weights()
@@ -218,7 +221,7 @@ class ViewerGui:
 
         @self.ft_button.on_click
         def _(_) -> None:
-            self._guarded(lambda: st.start_finetune())
+            self._guarded(lambda: self.services.finetune.start())
 
         @self.reset_button.on_click
         def _(_) -> None:
@@ -431,3 +434,16 @@ def job_markdown(job: FinetuneJob) -> str:
     if job.reason:
         lines += ["", f"*{job.reason}*"]
     return "\n".join(lines)
+
+
+def point_legend_markdown() -> str:
+    """The point colourings' legend (the page's "3D viewer colours" card says the same)."""
+    legend = viewer_point_legend()
+    motion = "; ".join(
+        f"{c['label'].split(':')[0]} `{c['colour']}`" for c in legend["motion mask"]["classes"]
+    )
+    h = legend["height"]
+    return (
+        f"*motion mask*: {motion} (moving = mask < 0.5 at the point's cell). "
+        f"*height*: turbo, {h['min']} to {h['max']} m lidar z"
+    )

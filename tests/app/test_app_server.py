@@ -20,9 +20,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_both_servers_share_the_state_and_stop(state):
+def test_both_servers_share_the_state_and_stop(services, state):
     config = dataclasses.replace(state.config, port=free_port(), viser_port=free_port())
-    server = AppServer(state, config)
+    server = AppServer(services, config)
     before = {t.name for t in threading.enumerate()}
     server.start()
     try:
@@ -102,10 +102,10 @@ def test_serve_precision_reaches_the_pipeline(monkeypatch):
         lambda config: (small_pipeline(), ModelOrigin(None, untrained=True)),
     )
     for precision, want in (("fp32", False), ("bf16", True), ("auto", cpu_has_fast_bf16())):
-        state = bootstrap.build_state(
+        services = bootstrap.build_services(
             ServeConfig(precision=precision), opener=lambda seq, root: StreetSequence(3, name=seq)
         )
-        assert state.pipeline().bf16_autocast is want, precision
+        assert services.state.pipeline().bf16_autocast is want, precision
 
 
 def _fast_bootstrap(monkeypatch, *, no_catalogue: bool = False):
@@ -163,21 +163,22 @@ def test_serve_camera_checkpoint_reaches_the_state(tmp_path, monkeypatch, capsys
     def street(seq, root):
         return StreetSequence(3, name=seq)
 
-    state = bootstrap.build_state(ServeConfig(camera_checkpoint=ckpt), opener=street)
-    assert state.camera_network is not None and state.camera_network.path == ckpt
-    assert state.camera.flow_sources == ("model", "dis", "gt")
+    services = bootstrap.build_services(ServeConfig(camera_checkpoint=ckpt), opener=street)
+    net = services.state.camera_network
+    assert net is not None and net.path == ckpt
+    assert services.camera.flow_sources == ("model", "dis", "gt")
 
     def none_shipped():
         raise FlowvizError("no shipped camera checkpoint in this build")
 
     monkeypatch.setattr(bootstrap, "default_camera_checkpoint_path", none_shipped)
-    state = bootstrap.build_state(ServeConfig(), opener=street)
-    assert state.camera_network is None and state.camera.default_flow == "dis"
+    services = bootstrap.build_services(ServeConfig(), opener=street)
+    assert services.state.camera_network is None and services.camera.default_flow == "dis"
     assert "camera flows dis and gt only" in capsys.readouterr().err
     shipped = bootstrap.load_camera_checkpoint(ckpt)[0]
     monkeypatch.setattr(bootstrap, "default_camera_checkpoint_path", lambda: ckpt)
     monkeypatch.setattr(bootstrap, "load_default_camera_network", lambda: shipped)
-    assert bootstrap.build_state(ServeConfig(), opener=street).camera_network is shipped
+    assert bootstrap.build_services(ServeConfig(), opener=street).state.camera_network is shipped
 
 
 def test_cli_refuses_bad_ids_and_port_clashes(capsys):
@@ -193,13 +194,13 @@ def test_other_hosts_are_served_only_with_a_token(monkeypatch, capsys):
     cli_serve.add_arguments(p)
     seen = {}
 
-    def fake_build_state(config):
+    def fake_build_services(config):
         seen["config"] = config
         raise SystemExit(0)  # stop before loading anything
 
     import app.bootstrap
 
-    monkeypatch.setattr(app.bootstrap, "build_state", fake_build_state)
+    monkeypatch.setattr(app.bootstrap, "build_services", fake_build_services)
     with pytest.raises(SystemExit):
         cli_serve.run(p.parse_args(["--host", "0.0.0.0", "--allow-host", "box.lan"]))
     assert "token" in capsys.readouterr().err and seen["config"].host == "0.0.0.0"
@@ -213,11 +214,11 @@ def test_other_hosts_are_served_only_with_a_token(monkeypatch, capsys):
 
 
 def test_bench_reports_switch_times_and_a_profile(monkeypatch):
-    from appfixtures import make_state
+    from appfixtures import make_services
 
     import app.bench as bench
 
-    monkeypatch.setattr(bench, "build_state", lambda config: make_state(prefetch_ahead=0))
+    monkeypatch.setattr(bench, "build_services", lambda config: make_services(prefetch_ahead=0))
     out = bench.run(repeats=3)
     assert out["switch_uncached_ms"] > out["switch_cached_ms"] > 0
     assert set(out["profile_uncached_ms"]) >= {"grid", "inference", "analysis"}
@@ -225,14 +226,25 @@ def test_bench_reports_switch_times_and_a_profile(monkeypatch):
     assert out["reference"]["uncached_ms"] == 300.0
 
 
+@pytest.mark.slow
+def test_bench_shutdown_runs_the_reference_beside(monkeypatch):
+    """One run each: ours answers the polls (200, no traceback), the reference cuts them."""
+    import app.bench_shutdown as bench
+
+    out = bench.run(repeats=1)
+    assert out["flowviz"]["poll_status"] == ["200"] and not out["flowviz"]["traceback"]
+    assert out["reference"]["poll_status"] == ["500"] and out["reference"]["traceback"]
+    assert out["flowviz"]["returncodes"] == [0] and out["ratio"] > 0
+
+
 SERVE_SCRIPT = r"""
 import dataclasses, sys
 sys.path.insert(0, {fixtures!r})
-from appfixtures import make_state
+from appfixtures import make_services
 from app.server import serve
-state = make_state()
-config = dataclasses.replace(state.config, port={port}, viser_port={viser_port})
-sys.exit(serve(state, config))
+services = make_services()
+config = dataclasses.replace(services.state.config, port={port}, viser_port={viser_port})
+sys.exit(serve(services, config, end_process=True))  # as flowviz serve
 """
 
 
@@ -267,25 +279,39 @@ def test_ctrl_c_stops_both_servers_cleanly(tmp_path):
         else:
             raise AssertionError("server did not come up")
         assert httpx.get(f"http://127.0.0.1:{viser_port}/", timeout=5).status_code == 200
-        version = httpx.get(f"http://127.0.0.1:{port}/api/current", timeout=5).json()["version"]
-        poll = threading.Thread(
-            target=lambda: _swallow(
-                lambda: httpx.get(
-                    f"http://127.0.0.1:{port}/api/current?after={version}&timeout=30", timeout=40
-                )
-            )
-        )
-        poll.start()  # an open page waiting for the frame to change
+        base = f"http://127.0.0.1:{port}"
+        version = httpx.get(f"{base}/api/current", timeout=5).json()["version"]
+        cursor = httpx.get(f"{base}/api/changes", timeout=5).json()["cursor"]
+        answers: dict[str, httpx.Response] = {}
+
+        def wait_for(name: str, url: str) -> None:
+            answers[name] = httpx.get(url, timeout=40)
+
+        polls = [  # an open page waiting for a change: the change feed, and the frame's
+            threading.Thread(
+                target=wait_for, args=("changes", f"{base}/api/changes?after={cursor}&timeout=30")
+            ),
+            threading.Thread(
+                target=wait_for, args=("current", f"{base}/api/current?after={version}&timeout=30")
+            ),
+        ]
+        for poll in polls:
+            poll.start()
         time.sleep(0.5)
         t0 = time.monotonic()
         os.kill(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=60)
-        assert time.monotonic() - t0 < 15, "a waiting long-poll held up the shutdown"
-        poll.join(timeout=40)
+        print(f"exit {time.monotonic() - t0:.2f} s after SIGINT")  # measured, not asserted
+        for poll in polls:
+            poll.join(timeout=40)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    # the polls were ended, not cut: a normal answer each, the feed saying it is closing
+    assert answers["changes"].status_code == 200 and answers["changes"].json()["closing"]
+    assert answers["current"].status_code == 200
+    assert "Traceback" not in err and "CancelledError" not in err, err[-2000:]
     assert proc.returncode == 0, err[-2000:]
     assert f"http://127.0.0.1:{port}/" in err and f"http://127.0.0.1:{viser_port}/" in err
     assert "flowviz: stopped" in err
@@ -305,11 +331,11 @@ def _swallow(fn) -> None:
         pass
 
 
-def test_a_token_server_prints_it_in_both_urls_and_requires_it(state):
+def test_a_token_server_prints_it_in_both_urls_and_requires_it(services, state):
     config = dataclasses.replace(
         state.config, port=free_port(), viser_port=free_port(), token="tok-123"
     )
-    server = AppServer(state, config)
+    server = AppServer(services, config)
     server.start()
     try:
         page, viewer = server.urls

@@ -19,9 +19,9 @@ def free_port() -> int:
 
 
 @pytest.fixture
-def viewer(state):
+def viewer(services):
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    v = Viewer(state, server, start_thread=False)
+    v = Viewer(services, server, start_thread=False)
     yield v
     v.close()
     server.stop()
@@ -113,11 +113,11 @@ def test_save_as_refuses_to_overwrite_and_says_so(viewer, state, tmp_path):
     assert "refused" in viewer.gui.model_line.content
 
 
-def test_background_thread_follows_the_state(state):
+def test_background_thread_follows_the_state(services, state):
     import time
 
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    v = Viewer(state, server)
+    v = Viewer(services, server)
     try:
         state.set_current(frame=4)
         deadline = time.monotonic() + 60
@@ -144,3 +144,12 @@ def test_box_labels_follow_their_tracks_across_frames(viewer, state):
             label = labels[f"{boxes.cls[k]}-{int(boxes.track_id[k])}"]
             assert label.text == f"{boxes.cls[k]} {int(boxes.track_id[k])}"
             np.testing.assert_allclose(label.position[:2], boxes.centre_lidar[k, :2])
+
+
+def test_the_point_colours_have_a_legend(viewer):
+    from app.viewer.geometry import MOVING_RGB, STATIC_RGB
+
+    text = viewer.gui.point_legend.content
+    for rgb in (MOVING_RGB, STATIC_RGB):
+        assert "#{:02x}{:02x}{:02x}".format(*rgb) in text
+    assert "moving" in text and "static" in text and "height" in text
