@@ -231,10 +231,12 @@ def run_extract_bench(
     extent_m: float = 60.0,
     cell_m: float = 0.15,
     log=None,
+    camera_cfg=None,
 ) -> dict:
     """The benchmark's JSON (module docstring). ``cells`` is the grid cell selection of
     the estimated flows ("obstacles" or "occupied"); the gt flow always explains its
-    valid cells."""
+    valid cells. ``camera_cfg`` (a :class:`flowcore.camera.extract.CameraExtractConfig`)
+    replaces the camera settings ``mode`` picks (the comparisons of docs/extract.md)."""
     from flowcore.bench.env import bench_environment
     from flowcore.sources import open_sequence
 
@@ -262,7 +264,7 @@ def run_extract_bench(
     rows = {}
     for source in sources:
         rows[source] = _bench_source(
-            seq, pairs, source, modality, depth, mode, scheme, min_gt, cells, spec, log
+            seq, pairs, source, modality, depth, mode, scheme, min_gt, cells, spec, log, camera_cfg
         )
     uses_net = "model" in sources
     out = {
@@ -291,7 +293,9 @@ def run_extract_bench(
     return out
 
 
-def _bench_source(seq, pairs, source, modality, depth, mode, scheme, min_gt, cells, spec, log):
+def _bench_source(
+    seq, pairs, source, modality, depth, mode, scheme, min_gt, cells, spec, log, camera_cfg=None
+):
     pipeline = network = None
     if source == "model":
         if modality == "grid":
@@ -314,7 +318,7 @@ def _bench_source(seq, pairs, source, modality, depth, mode, scheme, min_gt, cel
         else:
             flow, gt = _camera_flow(source, seq, f1, f2, network)
             t1 = time.perf_counter()
-            rec = _camera_frame(flow, f1, f2, gt, depth, mode, min_gt, source)
+            rec = _camera_frame(flow, f1, f2, gt, depth, mode, min_gt, source, camera_cfg)
         t2 = time.perf_counter()
         t_flow.append(t1 - t0)
         t_ext.append(t2 - t1)
@@ -366,7 +370,7 @@ def _grid_frame(flow, f1, f2, spec, depth, mode, scheme, min_gt, source):
     return _score(ex, static, ids, movers, small, ex.threshold_cells)
 
 
-def _camera_frame(flow, f1, f2, gt, depth, mode, min_gt, source):
+def _camera_frame(flow, f1, f2, gt, depth, mode, min_gt, source, cfg=None):
     from flowcore.camera.extract import extract_camera_motions
     from flowcore.camera.pair import camera_of
     from flowcore.errors import DegenerateInputError
@@ -377,9 +381,14 @@ def _camera_frame(flow, f1, f2, gt, depth, mode, min_gt, source):
     valid = np.isfinite(np.asarray(gt.flow)).all(0)
     moving = gt.moving_mask == 0
     ids, movers, small = _gt_movers(gt.instance_id, moving, valid, min_gt)
-    cfg = camera_config(mode, source)
+    cfg = camera_config(mode, source) if cfg is None else cfg
+    depths = {}
+    if cfg.use_scan_depth:
+        from flowcore.camera.extract import pair_scan_depths
+
+        depths = pair_scan_depths(f1, f2, K, flow.flow.shape[1:])
     try:
-        ex = extract_camera_motions(flow.flow, K, flow.weights, depth=depth, config=cfg)
+        ex = extract_camera_motions(flow.flow, K, flow.weights, depth=depth, config=cfg, **depths)
     except DegenerateInputError as exc:
         return _empty(len(movers), str(exc))
     static = valid & ~moving & ex.weighted

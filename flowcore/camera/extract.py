@@ -86,6 +86,24 @@ class CameraExtractConfig:
             mean epipolar error under level 0's motion is at most ``mover_margin``
             thresholds (static pixels with a merely bad flow, not a mover).
         mover_margin: that multiple.
+        use_scan_depth: the pair-level callers (:func:`flowcore.camera.pair.camera_pair`,
+            ``flowviz bench extract``) project the two frames' lidar scans into the
+            images and pass the depths to :func:`extract_camera_motions`, which then
+            adds the depth test (module docstring, "Depth"). Given depths are used
+            whatever this says.
+        depth_threshold_rel: the depth test's threshold on the relative depth residual
+            (fixed mode), the floor of the adaptive one (``threshold_mode="mad"``:
+            ``mad_k`` robust sigmas of level 0's residuals, at most
+            ``depth_threshold_ceil_rel``).
+        depth_threshold_ceil_rel: that ceiling.
+        depth_window_px: the residual's search window around x1 + flow
+            (:func:`flowcore.extract.camera_depth.depth_change_residual`).
+        pnp_threshold_px: RANSAC's reprojection distance of the metric ego fit (PnP).
+        min_depth_points: a component needs this many pixels with both depths for its
+            3-D rigid fit; with fewer it gets the five-point fit, or, with
+            ``depth_levels_only`` (default), yields no level: where the scan sees, the
+            epipolar test alone was measured to give almost only static pixels with a
+            wrong flow (DIS: precision 0 on twin 09, docs/extract.md).
     """
 
     inlier_threshold_px: float = 0.5
@@ -101,6 +119,13 @@ class CameraExtractConfig:
     reference: str = "five_point"
     coherence: bool = False
     mover_margin: float = 3.0
+    use_scan_depth: bool = False
+    depth_threshold_rel: float = 0.01
+    depth_threshold_ceil_rel: float = 0.1
+    depth_window_px: int = 1
+    pnp_threshold_px: float = 1.0
+    min_depth_points: int = 20
+    depth_levels_only: bool = True
 
     def __post_init__(self) -> None:
         if self.threshold_mode not in ("fixed", "mad"):
@@ -121,6 +146,16 @@ class CameraExtractConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.min_pixels < 8:
             raise ValueError(f"min_pixels must be >= 8, got {self.min_pixels}")
+        if not 0 < self.depth_threshold_rel <= self.depth_threshold_ceil_rel:
+            raise ValueError(
+                f"need 0 < depth_threshold_rel <= depth_threshold_ceil_rel, got "
+                f"{self.depth_threshold_rel}, {self.depth_threshold_ceil_rel}"
+            )
+        if self.depth_window_px < 0 or self.min_depth_points < 3 or not self.pnp_threshold_px > 0:
+            raise ValueError(
+                f"need depth_window_px >= 0, min_depth_points >= 3, pnp_threshold_px > 0, got "
+                f"{self.depth_window_px}, {self.min_depth_points}, {self.pnp_threshold_px}"
+            )
         if self.merge_gap_px < 0 or self.max_points < 8:
             raise ValueError(
                 f"need merge_gap_px >= 0 and max_points >= 8, got {self.merge_gap_px}, "
@@ -128,10 +163,12 @@ class CameraExtractConfig:
             )
 
 
-ADAPTIVE_CAMERA = CameraExtractConfig(threshold_mode="mad", inlier_threshold_px=0.1, coherence=True)
+ADAPTIVE_CAMERA = CameraExtractConfig(
+    threshold_mode="mad", inlier_threshold_px=0.1, coherence=True, use_scan_depth=True
+)
 """The adaptive camera extraction for every flow (issue 20, docs/extract.md): the
 threshold from level 0's own epipolar-error spread (floor 0.1 px, the ground truth's
-fixed one), the reference mask, spatial coherence."""
+fixed one), the reference mask, the lidar's depth test, spatial coherence."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,6 +188,9 @@ class CameraExtractionLevel:
         n_candidate_cells: pixels the level was fitted on (all weighted pixels for level
             0, the outlier component for the others).
         parallax_px: the fit's median translational flow (small: t not observable).
+        t_m: (3,) metric translation of the level's motion where the depths were given
+            (level 0: PnP on the scan's depth; k >= 1: the 3-D rigid fit of the
+            object's scene points; then ``R`` is that fit's rotation too), else None.
     """
 
     index: int
@@ -163,6 +203,7 @@ class CameraExtractionLevel:
     mean_residual_px: float
     n_candidate_cells: int
     parallax_px: float
+    t_m: np.ndarray | None = None
 
     @property
     def rotation_deg(self) -> float:
@@ -192,6 +233,8 @@ class CameraExtraction(LevelSequence):
         config: the settings used.
         threshold_px: the inlier threshold used (fixed, or adaptive).
         sigma_px: the robust sigma of level 0's epipolar errors (None when fixed).
+        depth_threshold_rel: the depth test's threshold (relative depth residual), None
+            without depths; depth_sigma_rel: its robust sigma (None when fixed).
     """
 
     levels: tuple[CameraExtractionLevel, ...]
@@ -204,6 +247,8 @@ class CameraExtraction(LevelSequence):
     config: CameraExtractConfig = field(default_factory=CameraExtractConfig)
     threshold_px: float | None = None
     sigma_px: float | None = None
+    depth_threshold_rel: float | None = None
+    depth_sigma_rel: float | None = None
 
 
 def _fit(
@@ -227,7 +272,7 @@ def _fit(
         return None
 
 
-def _level(index: int, fit: EssentialFit, members: np.ndarray, flow, n_candidate: int):
+def _level(index: int, fit: EssentialFit, members: np.ndarray, flow, n_candidate: int, t_m=None):
     err = dense_epipolar_error(flow, fit.F)
     return CameraExtractionLevel(
         index=index,
@@ -240,6 +285,32 @@ def _level(index: int, fit: EssentialFit, members: np.ndarray, flow, n_candidate
         mean_residual_px=float(err[members].mean()),
         n_candidate_cells=int(n_candidate),
         parallax_px=fit.parallax_px,
+        t_m=None if t_m is None else np.asarray(t_m, dtype=np.float64),
+    )
+
+
+def _metric_level(index: int, R, t_m, K, members: np.ndarray, flow, n_candidate: int):
+    """A level k >= 1 whose motion is the 3-D rigid fit (R, t_m metres) of its scene points."""
+    from flowcore.camera.fundamental import flow_correspondences
+    from flowcore.camera.odometry import _parallax, fundamental_np
+
+    n = float(np.linalg.norm(t_m))
+    t_unit = t_m / n if n > 1e-9 else np.array([0.0, 0.0, 1.0])
+    F = fundamental_np(K, R, t_unit)
+    err = dense_epipolar_error(flow, F)
+    _, x1, x2 = flow_correspondences(flow, members)
+    return CameraExtractionLevel(
+        index=index,
+        R=np.asarray(R, np.float64),
+        t_unit=t_unit,
+        F=F,
+        mask=members,
+        n_cells=int(members.sum()),
+        n_inliers=int(members.sum()),
+        mean_residual_px=float(np.nanmean(err[members])),
+        n_candidate_cells=int(n_candidate),
+        parallax_px=_parallax(R, K, x1, x2),
+        t_m=np.asarray(t_m, dtype=np.float64),
     )
 
 
@@ -257,6 +328,9 @@ def extract_camera_motions(
     *,
     depth: int,
     config: CameraExtractConfig = CameraExtractConfig(),
+    depth_1: np.ndarray | None = None,
+    depth_2: np.ndarray | None = None,
+    ground_1: np.ndarray | None = None,
 ) -> CameraExtraction:
     """Up to ``depth`` rigid motions of a camera flow, level 0 the ego motion.
 
@@ -266,6 +340,12 @@ def extract_camera_motions(
         weights: (H, W) >= 0, the pixels to explain (default: all finite ones).
         depth: levels wanted, >= 1 (1 = the ego motion only).
         config: thresholds (:class:`CameraExtractConfig`).
+        depth_1, depth_2: (H, W) metres, the scans' depth at the pixels of image 1 and
+            image 2 (NaN where none, :func:`flowcore.extract.camera_depth.scan_depth_image`);
+            both or neither. Given, the depth test joins the epipolar one (module
+            docstring, "Depth").
+        ground_1: (H, W) bool, image 1's pixels on the ground (no level k >= 1 takes
+            them; :func:`flowcore.extract.camera_depth.scan_ground_image`), or None.
 
     Raises:
         ValueError: shapes or depth wrong.
@@ -277,6 +357,14 @@ def extract_camera_motions(
     shape = flow.shape[1:]
     if not isinstance(depth, (int, np.integer)) or depth < 1:
         raise ValueError(f"depth must be an int >= 1, got {depth!r}")
+    if (depth_1 is None) != (depth_2 is None):
+        raise ValueError("give both depth_1 and depth_2, or neither")
+    depths = None
+    if depth_1 is not None:
+        depths = (np.asarray(depth_1, np.float64), np.asarray(depth_2, np.float64))
+        for d in depths:
+            if d.shape != shape:
+                raise ValueError(f"depth_1/depth_2 must be (H, W) = {shape}, got {d.shape}")
     weighted = np.isfinite(flow).all(0)
     if weights is not None:
         w = np.asarray(weights)
@@ -301,8 +389,18 @@ def extract_camera_motions(
     ego_mask = ego.inliers
     if config.threshold_mode == "mad":
         ego, ego_mask, config, sigma = _adaptive_ego(flow, K, weighted, ego, config)
-    levels = [_level(0, ego, ego_mask, flow, n_weighted)]
+    test = None
+    if depths is not None:
+        test = _depth_test(flow, K, depths, ego_mask, config)
+        if test is not None:
+            ego_mask = ego_mask & ~(test.residual > test.threshold)
+    levels = [_level(0, ego, ego_mask, flow, n_weighted, None if test is None else test.t_m)]
     pool = weighted & ~ego_mask
+    if ground_1 is not None:
+        g = np.asarray(ground_1, bool)
+        if g.shape != shape:
+            raise ValueError(f"ground_1 must be (H, W) = {shape}, got {g.shape}")
+        pool &= ~g
     stop_reason = None
     while len(levels) < depth:
         n_pool = int(pool.sum())
@@ -312,7 +410,7 @@ def extract_camera_motions(
                 f"remain, fewer than min_pixels={config.min_pixels}"
             )
             break
-        found = _next_level(len(levels), pool, flow, K, config, levels[0])
+        found = _next_level(len(levels), pool, flow, K, config, levels[0], depths, test)
         if found is None:
             stop_reason = (
                 f"stopped after {len(levels)} of {depth} levels: no connected set of the "
@@ -333,7 +431,54 @@ def extract_camera_motions(
         config=config,
         threshold_px=config.inlier_threshold_px,
         sigma_px=sigma,
+        depth_threshold_rel=None if test is None else test.threshold,
+        depth_sigma_rel=None if test is None else test.sigma,
     )
+
+
+@dataclass(frozen=True, eq=False)
+class _DepthTest:
+    """Level 0's depth test: the metric ego motion (R, t_m), the relative depth residual
+    (H, W) (NaN where a depth is unknown), its threshold and robust sigma (None: fixed)."""
+
+    R: np.ndarray
+    t_m: np.ndarray
+    residual: np.ndarray
+    threshold: float
+    sigma: float | None
+
+
+def _depth_test(flow, K, depths, ego_mask, config: CameraExtractConfig) -> _DepthTest | None:
+    """The metric ego motion by PnP on level 0's pixels with a depth, and its relative depth
+    residual at every pixel; None when PnP finds no motion (the epipolar test alone then)."""
+    from flowcore.extract.adaptive import adaptive_threshold
+    from flowcore.extract.camera_depth import depth_change_residual, pnp_motion
+
+    d1, d2 = depths
+    try:
+        pnp = pnp_motion(
+            flow,
+            d1,
+            K,
+            ego_mask,
+            threshold_px=config.pnp_threshold_px,
+            max_points=config.max_points,
+            seed=config.seed,
+        )
+    except DegenerateInputError:
+        return None
+    res = depth_change_residual(flow, d1, d2, K, pnp.R, pnp.t, window_px=config.depth_window_px)
+    thr, sigma = config.depth_threshold_rel, None
+    if config.threshold_mode == "mad":
+        r = res[ego_mask & np.isfinite(res)]
+        sigma = float(1.4826 * np.median(r)) if len(r) else 0.0
+        thr = adaptive_threshold(
+            sigma,
+            k=config.mad_k,
+            floor=config.depth_threshold_rel,
+            ceil=config.depth_threshold_ceil_rel,
+        )
+    return _DepthTest(R=pnp.R, t_m=pnp.t, residual=res, threshold=float(thr), sigma=sigma)
 
 
 def _adaptive_ego(flow, K, weighted, ego: EssentialFit, config: CameraExtractConfig):
@@ -373,7 +518,26 @@ def _adaptive_ego(flow, K, weighted, ego: EssentialFit, config: CameraExtractCon
     return ego, mask, replace(adapted, threshold_mode="mad"), sigma
 
 
-def _next_level(index: int, pool: np.ndarray, flow, K, config: CameraExtractConfig, ego=None):
+def _ego_score(flow, ego, test: _DepthTest | None, config: CameraExtractConfig) -> np.ndarray:
+    """(H, W) how far each pixel is from the static world, in thresholds: its epipolar
+    error under level 0 over the epipolar threshold, or, larger where the depths are known,
+    its relative depth residual over the depth threshold."""
+    score = dense_epipolar_error(flow, ego.F) / config.inlier_threshold_px
+    if test is not None:
+        score = np.fmax(score, test.residual / test.threshold)
+    return score
+
+
+def _next_level(
+    index: int,
+    pool: np.ndarray,
+    flow,
+    K,
+    config: CameraExtractConfig,
+    ego=None,
+    depths=None,
+    test: _DepthTest | None = None,
+):
     """The next level from the largest usable component of ``pool``, or None; components
     that yield no level are removed from ``pool`` (in place)."""
     labels, n = _components(pool, config.merge_gap_px)
@@ -381,6 +545,7 @@ def _next_level(index: int, pool: np.ndarray, flow, K, config: CameraExtractConf
         return None
     sizes = np.bincount(labels.ravel(), minlength=n + 1)
     sizes[0] = 0
+    score = None
     for lab in np.argsort(-sizes, kind="stable"):
         if sizes[lab] <= 0:
             break
@@ -388,23 +553,104 @@ def _next_level(index: int, pool: np.ndarray, flow, K, config: CameraExtractConf
         if sizes[lab] < config.min_pixels:
             pool &= ~member
             continue
-        fit = _fit(flow, K, member, config)
-        if fit is None or fit.inliers.sum() < config.min_pixels:
+        metric = None
+        if test is not None:
+            metric = _fit_3d(flow, K, depths, member, config, test)
+        if metric is not None:
+            mask = metric[2]
+        elif test is not None and config.depth_levels_only:
             pool &= ~member
             continue
-        mask = fit.inliers & member
+        else:
+            fit = _fit(flow, K, member, config)
+            if fit is None or fit.inliers.sum() < config.min_pixels:
+                pool &= ~member
+                continue
+            mask = fit.inliers & member
         if config.coherence:
             from flowcore.extract.adaptive import coherent_mask
 
             mask = coherent_mask(
                 mask, member, min_cells=config.min_pixels, merge_gap=config.merge_gap_px
             )
-            if mask.sum() < config.min_pixels or (
-                ego is not None
-                and np.nanmean(dense_epipolar_error(flow, ego.F)[mask])
-                <= config.mover_margin * config.inlier_threshold_px
-            ):
+            if mask.sum() < config.min_pixels:
                 pool &= ~member
                 continue
+            if ego is not None:
+                if metric is not None:
+                    far = np.nanmean(metric[3][mask])
+                else:
+                    if score is None:
+                        score = _ego_score(flow, ego, test, config)
+                    far = np.nanmean(score[mask])
+                if far <= config.mover_margin:
+                    pool &= ~member
+                    continue
+        elif mask.sum() < config.min_pixels:
+            pool &= ~member
+            continue
+        if metric is not None:
+            return _metric_level(index, metric[0], metric[1], K, mask, flow, int(sizes[lab]))
         return _level(index, fit, mask, flow, int(sizes[lab]))
     return None
+
+
+def _rigid_cost(flow, K, depths, R, t, threshold_rel: float, flow_px: float) -> np.ndarray:
+    """(H, W) how far each pixel is from the metric motion (R, t), in thresholds: the larger
+    of its relative depth residual over ``threshold_rel`` and its flow residual (the flow
+    the motion predicts at the pixel's depth) over ``flow_px``; NaN without a depth."""
+    from flowcore.extract.camera_depth import depth_change_residual, rigid_residual
+
+    d1, d2 = depths
+    res = depth_change_residual(flow, d1, d2, K, R, t, window_px=1)
+    return np.fmax(res / threshold_rel, rigid_residual(flow, d1, K, R, t) / flow_px)
+
+
+def _fit_3d(flow, K, depths, member, config: CameraExtractConfig, test: _DepthTest):
+    """(R, t_m, mask, ego cost) of a component's 3-D rigid fit on its scene points: the
+    mask its pixels that the motion explains (cost <= 1, :func:`_rigid_cost`) better than
+    the ego motion does (a far static pixel with a wrong flow fits any motion's depth
+    change, 1 m at 100 m being 1 %: it stays with the ego), with the pixels without a
+    depth in its holes; None with fewer than ``min_depth_points`` scene points or fewer
+    than ``min_pixels`` pixels in the mask."""
+    from flowcore.extract.camera_depth import rigid_fit_3d, scene_points
+
+    d1, d2 = depths
+    X1, X2, _ = scene_points(flow, d1, d2, K, member)
+    if len(X1) < config.min_depth_points:
+        return None
+    thr = test.threshold
+    R, t, _ = rigid_fit_3d(X1, X2, threshold_rel=thr, seed=config.seed)
+    flow_px = max(config.pnp_threshold_px, 2.0 * config.inlier_threshold_px)
+    cost = _rigid_cost(flow, K, depths, R, t, thr, flow_px)
+    ego_cost = _rigid_cost(flow, K, depths, test.R, test.t_m, thr, flow_px)
+    mask = member & (cost <= 1.0) & ~(ego_cost <= cost)
+    # the pixels without a depth between them (holes of the closed mask) join it
+    radius = max((config.merge_gap_px + 1) // 2, 1)
+    filled = ndimage.binary_fill_holes(ndimage.binary_closing(mask, _EIGHT, iterations=radius))
+    mask |= filled & member & ~np.isfinite(cost)
+    if mask.sum() < config.min_pixels:
+        return None
+    return R, t, mask, ego_cost
+
+
+def pair_scan_depths(frame_1, frame_2, K: np.ndarray, shape: tuple[int, int]) -> dict:
+    """The scans' inputs of :func:`extract_camera_motions` for a pair, as keyword
+    arguments: ``depth_1``, ``depth_2`` (H, W) metres, each frame's lidar scan projected
+    into its image with the frames' calibration (``T_cam2_from_lidar``; KITTI's
+    ``Tr_velo_cam`` and ``P2``; :func:`flowcore.extract.camera_depth.scan_depth_image`),
+    and ``ground_1`` (H, W) bool, image 1's ground pixels
+    (:func:`flowcore.extract.camera_depth.scan_ground_image`).
+
+    Raises:
+        ValueError: a frame without its camera calibration.
+    """
+    from flowcore.extract.camera_depth import scan_depth_image, scan_ground_image
+
+    out = {}
+    for name, f in (("depth_1", frame_1), ("depth_2", frame_2)):
+        if f.T_cam2_from_lidar is None:
+            raise ValueError(f"frame {f.index} has no camera calibration")
+        out[name] = scan_depth_image(f.points_lidar, f.T_cam2_from_lidar, K, shape)
+    out["ground_1"] = scan_ground_image(frame_1.points_lidar, frame_1.T_cam2_from_lidar, K, shape)
+    return out

@@ -141,7 +141,14 @@ def extract_camera_pair(
         FlowvizError: no camera calibration. DegenerateInputError: no motion fits.
     """
     K, T_cam_from_lidar = camera_of(frame_1)
-    extraction = extract_camera_motions(flow.flow, K, flow.weights, depth=depth, config=config)
+    depths = {}
+    if config.use_scan_depth:
+        from flowcore.camera.extract import pair_scan_depths
+
+        depths = pair_scan_depths(frame_1, frame_2, K, flow.flow.shape[1:])
+    extraction = extract_camera_motions(
+        flow.flow, K, flow.weights, depth=depth, config=config, **depths
+    )
     scores = None
     if gt is not None:
         scores = score_camera_levels(
