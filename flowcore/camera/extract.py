@@ -104,6 +104,17 @@ class CameraExtractConfig:
             ``depth_levels_only`` (default), yields no level: where the scan sees, the
             epipolar test alone was measured to give almost only static pixels with a
             wrong flow (DIS: precision 0 on twin 09, docs/extract.md).
+        mover_evidence: with depths, what the mover margin measures of a level's pixels
+            under the ego motion: "depth_or_flow" (the larger of the relative depth
+            residual and the flow residual at the pixel's depth, each in its threshold)
+            or "depth" (the depth residual alone: a wrong flow on a textureless surface
+            does not make a mover).
+        min_component_share: with depths, a level must hold at least this share of the
+            connected outlier component it was fitted on: the motion of an object
+            explains most of its component, while a rigid motion that explains a small
+            piece of a large set of outliers is one of many local fits to a wrong flow
+            (measured on twin 08: 4-33 % for static pixels with a wrong DIS flow, 50-96 %
+            for movers).
     """
 
     inlier_threshold_px: float = 0.5
@@ -126,6 +137,8 @@ class CameraExtractConfig:
     pnp_threshold_px: float = 1.0
     min_depth_points: int = 20
     depth_levels_only: bool = True
+    mover_evidence: str = "depth"
+    min_component_share: float = 0.4
 
     def __post_init__(self) -> None:
         if self.threshold_mode not in ("fixed", "mad"):
@@ -151,6 +164,14 @@ class CameraExtractConfig:
                 f"need 0 < depth_threshold_rel <= depth_threshold_ceil_rel, got "
                 f"{self.depth_threshold_rel}, {self.depth_threshold_ceil_rel}"
             )
+        if self.mover_evidence not in ("depth", "depth_or_flow"):
+            raise ValueError(
+                f"mover_evidence must be 'depth' or 'depth_or_flow', got {self.mover_evidence!r}"
+            )
+        if not 0 <= self.min_component_share <= 1:
+            raise ValueError(
+                f"min_component_share must be in [0, 1], got {self.min_component_share}"
+            )
         if self.depth_window_px < 0 or self.min_depth_points < 3 or not self.pnp_threshold_px > 0:
             raise ValueError(
                 f"need depth_window_px >= 0, min_depth_points >= 3, pnp_threshold_px > 0, got "
@@ -164,7 +185,12 @@ class CameraExtractConfig:
 
 
 ADAPTIVE_CAMERA = CameraExtractConfig(
-    threshold_mode="mad", inlier_threshold_px=0.1, coherence=True, use_scan_depth=True
+    threshold_mode="mad",
+    inlier_threshold_px=0.1,
+    coherence=True,
+    use_scan_depth=True,
+    mover_margin=2.0,
+    min_component_share=0.4,
 )
 """The adaptive camera extraction for every flow (issue 20, docs/extract.md): the
 threshold from level 0's own epipolar-error spread (floor 0.1 px, the ground truth's
@@ -603,7 +629,8 @@ def _rigid_cost(flow, K, depths, R, t, threshold_rel: float, flow_px: float) -> 
 
     d1, d2 = depths
     res = depth_change_residual(flow, d1, d2, K, R, t, window_px=1)
-    return np.fmax(res / threshold_rel, rigid_residual(flow, d1, K, R, t) / flow_px)
+    depth_part = res / threshold_rel
+    return np.fmax(depth_part, rigid_residual(flow, d1, K, R, t) / flow_px), depth_part
 
 
 def _fit_3d(flow, K, depths, member, config: CameraExtractConfig, test: _DepthTest):
@@ -622,16 +649,20 @@ def _fit_3d(flow, K, depths, member, config: CameraExtractConfig, test: _DepthTe
     thr = test.threshold
     R, t, _ = rigid_fit_3d(X1, X2, threshold_rel=thr, seed=config.seed)
     flow_px = max(config.pnp_threshold_px, 2.0 * config.inlier_threshold_px)
-    cost = _rigid_cost(flow, K, depths, R, t, thr, flow_px)
-    ego_cost = _rigid_cost(flow, K, depths, test.R, test.t_m, thr, flow_px)
+    cost, _ = _rigid_cost(flow, K, depths, R, t, thr, flow_px)
+    ego_cost, ego_depth = _rigid_cost(flow, K, depths, test.R, test.t_m, thr, flow_px)
+    if config.mover_evidence == "depth":
+        ego_cost_for_margin = ego_depth
+    else:
+        ego_cost_for_margin = ego_cost
     mask = member & (cost <= 1.0) & ~(ego_cost <= cost)
     # the pixels without a depth between them (holes of the closed mask) join it
     radius = max((config.merge_gap_px + 1) // 2, 1)
     filled = ndimage.binary_fill_holes(ndimage.binary_closing(mask, _EIGHT, iterations=radius))
     mask |= filled & member & ~np.isfinite(cost)
-    if mask.sum() < config.min_pixels:
+    if mask.sum() < max(config.min_pixels, config.min_component_share * member.sum()):
         return None
-    return R, t, mask, ego_cost
+    return R, t, mask, ego_cost_for_margin
 
 
 def pair_scan_depths(frame_1, frame_2, K: np.ndarray, shape: tuple[int, int]) -> dict:
