@@ -27,6 +27,31 @@ the ego's translation (a car ahead in the same lane, oncoming traffic on a strai
 moves along its epipolar lines; the epipolar error cannot see it and it stays in level 0.
 A small object's essential matrix is poorly conditioned (narrow field of view); its mask
 is still the set of pixels one rigid motion explains.
+
+Depth (issue 20; ``depth_1``, ``depth_2``, ``ground_1`` of :func:`extract_camera_motions`,
+made from the pair's lidar scans by :func:`pair_scan_depths` when the config says
+``use_scan_depth``, as :data:`ADAPTIVE_CAMERA` does): the epipolar test stays (level 0's
+reference mask), and a second test joins it where the scan gives a depth:
+
+- level 0's metric ego motion (R, t in metres) by PnP on its pixels' 3-D points and
+  flow-displaced pixels (:func:`flowcore.extract.camera_depth.pnp_motion`); a pixel leaves
+  level 0 when its relative depth residual under that motion (image 2's scan depth at
+  x1 + flow against the moved point's depth, :func:`~flowcore.extract.camera_depth
+  .depth_change_residual`) exceeds ``mad_k`` robust sigmas of level 0's residuals (at
+  least ``depth_threshold_rel`` = 1 %). A car ahead at the ego's speed, or an oncoming
+  car, keeps its flow on its epipolar line but not its depth;
+- a level k >= 1 is fitted on a connected component of the outliers (ground pixels
+  excluded: the road's flow and depth are the same at every frame under forward motion)
+  by a 3-D rigid fit of its scene points (RANSAC over three-point Kabsch fits,
+  :func:`~flowcore.extract.camera_depth.rigid_fit_3d`); its mask is the component's pixels
+  that this motion explains (depth residual within the depth threshold, flow residual
+  at the pixel's depth within ``max(pnp_threshold_px, 2 x the epipolar threshold)``)
+  better than the ego motion does, with the depth-less pixels in its holes;
+- it must hold ``min_component_share`` of its component, and its pixels' mean depth
+  residual under the ego motion must exceed ``mover_margin`` depth thresholds
+  (``mover_evidence="depth"``): without depth evidence a level is a static surface with
+  a wrong flow. Components with fewer than ``min_depth_points`` scene points (above the
+  scan's field of view) yield no level (``depth_levels_only``).
 """
 
 from __future__ import annotations
