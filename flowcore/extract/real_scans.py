@@ -13,7 +13,16 @@ level k >= 1, its cells, centroid and motion relative to the ego, plus its shape
 ratio of the cells' principal spreads: a line of cells is a wall or kerb whose height
 image flow is unconstrained along it, the aperture problem).
 
-The camera part needs images, which the shared real data lacks (its README).
+The camera part needs images, which the shared real data lacks (its README). What the
+scans alone can check of it is the depth test's noise on real lidar data:
+``--camera-calib CALIB`` (a KITTI tracking ``calib/NNNN.txt``; the scans came without
+their own, and KITTI's are near-identical) projects both scans into the left colour
+camera at the twin's image scale (0.5: 621 x 188) and takes the flow every static pixel
+would have under the pair's ego motion (KISS-ICP on the two scans,
+:func:`flowcore.teacher.odometry.pair_motion`); the relative depth residual of that
+flow (:func:`flowcore.extract.camera_depth.depth_change_residual`) is then the scan's
+own noise, sampling and motion distortion (no flow error), and its robust sigma gives the
+threshold the adaptive camera extraction would use on such a pair.
 """
 
 from __future__ import annotations
@@ -51,6 +60,48 @@ def pair_extraction(points_1: np.ndarray, points_2: np.ndarray, spec, *, depth: 
     return ex, [_summary(lv, ex[0], spec) for lv in ex[1:]]
 
 
+def camera_depth_noise(points_1, points_2, calib_path, *, scale: float = 0.5) -> dict:
+    """The depth test's noise on a real pair (module docstring): robust sigma, the
+    adaptive threshold, the share of scanned non-ground pixels above it."""
+    from flowcore.camera.extract import ADAPTIVE_CAMERA as C
+    from flowcore.camera.odometry import camera_motion_from_lidar
+    from flowcore.extract.adaptive import adaptive_threshold
+    from flowcore.extract.camera_depth import (
+        depth_change_residual,
+        rigid_flow,
+        scan_depth_image,
+        scan_ground_image,
+    )
+    from flowcore.kitti.calib import read_tracking_calib
+    from flowcore.teacher.odometry import pair_motion
+
+    calib = read_tracking_calib(calib_path)
+    K = np.asarray(calib.P2, np.float64)[:, :3].copy()
+    K[:2] *= scale
+    shape = (int(round(375 * scale)), int(round(1242 * scale)))
+    Tc = calib.T_cam2_from_lidar
+    T = camera_motion_from_lidar(pair_motion(points_1, points_2), Tc)
+    d1 = scan_depth_image(points_1, Tc, K, shape)
+    d2 = scan_depth_image(points_2, Tc, K, shape)
+    ground = scan_ground_image(points_1, Tc, K, shape)
+    flow = rigid_flow(d1, K, T[:3, :3], T[:3, 3])
+    res = depth_change_residual(flow, d1, d2, K, T[:3, :3], T[:3, 3])
+    r = res[np.isfinite(res)]
+    sigma = float(1.4826 * np.median(r))
+    thr = adaptive_threshold(
+        sigma, k=C.mad_k, floor=C.depth_threshold_rel, ceil=C.depth_threshold_ceil_rel
+    )
+    above = np.isfinite(res) & (res > thr) & ~ground
+    return {
+        "ego_t_cam_m": [round(float(v), 3) for v in T[:3, 3]],
+        "pixels_with_depth": int(np.isfinite(res).sum()),
+        "sigma_rel": round(sigma, 5),
+        "threshold_rel": round(float(thr), 4),
+        "p90_rel": round(float(np.percentile(r, 90)), 4),
+        "non_ground_above_threshold": round(float(above.sum() / max((~ground).sum(), 1)), 4),
+    }
+
+
 def _summary(lv, ego, spec) -> dict:
     rows, cols = np.nonzero(lv.mask)
     xy = spec.colrow_to_xy(np.stack([cols, rows], axis=1).astype(np.float64))
@@ -85,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--depth", type=int, default=6)
     p.add_argument("--view", type=float, default=30.0, help="central metres drawn")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--camera-calib", type=Path, default=None, help="KITTI tracking calib")
     args = p.parse_args(argv)
     scans = sorted(args.scan_dir.glob("*.bin"))
     if len(scans) < 2:
@@ -109,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
             "stop_reason": ex.stop_reason,
             "png": str(png),
         }
+        if args.camera_calib is not None:
+            rec["camera_depth_noise"] = camera_depth_noise(pts[k], pts[k + 1], args.camera_calib)
         out.append(rec)
         if not args.json:
             print(json.dumps(rec))
