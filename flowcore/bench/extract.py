@@ -33,6 +33,11 @@ The flows and their confidence (flowcore.extract.adaptive, docs/extract.md):
   forward-backward test its loss uses) the same way, on the obstacle cells for the grid;
 - ``teacher`` (grid only): the label-free teacher (:mod:`flowcore.teacher`), its ego motion
   from KISS-ICP on the pair's two scans alone, weights as for DIS.
+
+The camera's adaptive settings (:data:`flowcore.camera.extract.ADAPTIVE_CAMERA`) carry
+``use_scan_depth``: each pair's two lidar scans are projected into the images
+(:func:`flowcore.camera.extract.pair_scan_depths`) for the depth test (docs/extract.md,
+"The camera with the lidar's depth"); that projection is timed with the extraction.
 """
 
 from __future__ import annotations
