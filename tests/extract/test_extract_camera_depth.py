@@ -207,3 +207,28 @@ def test_one_depth_alone_is_refused():
     flow, d1, _, _ = _scene()
     with pytest.raises(ValueError, match="both"):
         extract_camera_motions(flow, K, depth=2, depth_1=d1)
+
+
+def test_scan_ground_image_flags_the_road_not_the_box_on_it():
+    # lidar frame (x forward, y left, z up, sensor 1.73 m above a flat road); the camera
+    # looks along lidar x: camera (x, y, z) = (-y, -z, x)
+    T = np.array([[0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 0, 1]], dtype=np.float64)
+    xs, ys = np.meshgrid(np.arange(3.0, 40.0, 0.1), np.arange(-10.0, 10.0, 0.1))
+    road = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, -1.73)], 1)
+    bz, by = np.meshgrid(np.arange(-1.7, 0.0, 0.05), np.arange(-1.0, 1.0, 0.05))
+    box = np.stack([np.full(bz.size, 12.0), by.ravel(), bz.ravel()], 1)  # a wall 12 m ahead
+    pts = np.concatenate([road, box])
+    pts = np.concatenate([pts, np.zeros((len(pts), 1))], 1)
+    from flowcore.extract.camera_depth import scan_ground_image
+
+    ground = scan_ground_image(pts, T, K, (H, W))
+    depth = scan_depth_image(pts, T, K, (H, W))
+    on_box = np.isclose(depth, 12.0, atol=0.05)
+    v, u = np.mgrid[0:H, 0:W]
+    # the box spans u = 100 -/+ 100 * 1 / 12 = 91.7 .. 108.3; the depth fill (2 px) bleeds
+    # its depth onto the road beside it, which the ground test rightly calls ground
+    inner = (u >= 93) & (u <= 107)
+    high = on_box & inner & (v < K[1, 2] + F_PX * (1.73 - 0.5) / 12.0)
+    assert high.sum() > 100 and not ground[high].any()  # >= 0.5 m up the box: no ground
+    near_road = (depth < 10.0) & ~on_box
+    assert near_road.sum() > 1000 and ground[near_road].all()
