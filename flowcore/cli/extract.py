@@ -253,8 +253,9 @@ def _camera_config(args):
     from flowcore.camera import CameraExtractConfig
     from flowcore.camera.extract import ADAPTIVE_CAMERA, DEFAULT_THRESHOLD_PX
 
-    # the camera keeps its fixed per-source thresholds unless asked: the adaptive camera
-    # extraction reaches no target either (0 movers with DIS on twin 09, docs/extract.md)
+    # adaptive (the default mode): MAD thresholds with the lidar's depth test, the
+    # settings `flowviz bench extract` measures (docs/extract.md); --mode fixed or
+    # --threshold: the fixed per-source pixel thresholds
     if args.mode == "adaptive" and _adaptive(args):
         try:
             return (

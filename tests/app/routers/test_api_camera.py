@@ -207,7 +207,10 @@ def test_camera_extraction_with_ground_truth_flow(twin):
 def test_camera_extraction_defaults_to_dis(twin):
     d = twin.post("/api/extract", json={"modality": "camera", "frame": 3, "depth": 1}).json()
     assert d["flow"] == "dis" and len(d["levels"]) == 1
-    assert d["levels"][0]["gt_iou"] > 0.8  # scored against the twin's ground truth
+    # scored against the twin's ground truth; the adaptive settings' depth test takes
+    # more pixels off the ego level than the old fixed 1 px threshold (0.76 here, twin 09
+    # mean 0.82 in docs/extract.md) and in exchange finds the movers
+    assert d["levels"][0]["gt_iou"] > 0.7
 
 
 @pytest.mark.parametrize(
