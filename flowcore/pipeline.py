@@ -25,7 +25,8 @@ from flowcore.grid.gt import rasterise_gt
 from flowcore.grid.spec import GridSpec
 from flowcore.losses import LossConfig, analyse_pair, upsample_flow
 from flowcore.model import ModelConfig, build_model
-from flowcore.model.tiling import tiled_flow
+from flowcore.model.runtime import RunnerCache, make_runner
+from flowcore.model.tiling import tiled_pair_flow
 
 
 @dataclass(frozen=True)
@@ -118,6 +119,11 @@ class FlowPipeline:
     # Run the network under bfloat16 autocast (flowcore.model.precision; the app turns it
     # on where the CPU has bf16 units). Flows come back float32 either way.
     bf16_autocast: bool = False
+    # Where the network runs (flowcore.model.runtime): "pytorch", "openvino", "onnxruntime"
+    # or "auto" (the measured default); a graph runtime that is absent or fails its check
+    # falls back to PyTorch eager, and runtime_info() says which ran.
+    runtime: str = "pytorch"
+    runners: RunnerCache = field(default_factory=RunnerCache, repr=False, compare=False)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, **kwargs) -> FlowPipeline:
@@ -167,20 +173,39 @@ class FlowPipeline:
         occ = torch.from_numpy((grid.layers[0] > 0).astype(np.float32))[None, None].to(self.device)
         return x, occ
 
+    def runner(self):
+        """The network runner for this model, runtime and precision (built once, shared by
+        the pipeline's copies)."""
+        precision = "bf16" if self.bf16_autocast else "fp32"
+        return self.runners.get(
+            self.model,
+            lambda: make_runner(
+                self.model, self.model_config, runtime=self.runtime, precision=precision
+            ),
+            self.runtime,
+            precision,
+        )
+
+    def runtime_info(self) -> dict:
+        """Which runtime ran the network and at which precision (``runtime``,
+        ``precision``, ``requested_runtime``, ``fallback_reason`` where it fell back)."""
+        return dict(self.runner().describe())
+
     @torch.inference_mode()
     def infer(self, x1: torch.Tensor, x2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Full-resolution forward and backward flow (B, 2, H, W) in cells."""
+        runner = self.runner()
 
-        def flow_fn(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-            with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16_autocast):
-                flows = self.model(a, b)
-            return upsample_flow(flows[0].float(), a.shape[-2:])
+        def pair_fn(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            fw, bw = runner(a, b)  # finest level, both directions
+            size = a.shape[-2:]
+            return upsample_flow(fw.to(a.device), size), upsample_flow(bw.to(a.device), size)
 
         if self.tile_cells is None:
-            b = x1.shape[0]
-            full = flow_fn(torch.cat([x1, x2]), torch.cat([x2, x1]))  # both directions, one batch
-            return full[:b], full[b:]
-        return tiled_flow(flow_fn, x1, x2, tile=self.tile_cells, overlap=self.tile_overlap_cells)
+            return pair_fn(x1, x2)
+        return tiled_pair_flow(
+            pair_fn, x1, x2, tile=self.tile_cells, overlap=self.tile_overlap_cells
+        )
 
     def run(
         self,

@@ -62,6 +62,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="run the network on overlapping tiles of N cells (0: the whole grid in one pass); "
         "default: the checkpoint's training window + 16, rounded up to the network's stride",
     )
+    p.add_argument(
+        "--runtime",
+        choices=("auto", "pytorch", "openvino", "onnxruntime"),
+        default="auto",
+        help="where the network runs (default auto: OpenVINO where installed, else PyTorch; "
+        "a runtime that is absent or fails its check against PyTorch falls back to it)",
+    )
+    p.add_argument(
+        "--precision",
+        choices=("fp32", "bf16"),
+        default="fp32",
+        help="the network's precision (default fp32, the reference the eval rows are held to)",
+    )
+    p.add_argument(
+        "--reference-runtime",
+        choices=("pytorch", "openvino", "onnxruntime"),
+        default=None,
+        help="also run the same network on this runtime in fp32 on the same pairs (row "
+        "model_reference) and report the rows' relative differences and the flow difference "
+        "(reference_agreement)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
@@ -82,7 +103,12 @@ def _report(args: argparse.Namespace, out: dict, frames: range, *, epe_unit: str
     from flowcore.eval.rows import compare_to_baselines, format_comparison, format_table
 
     model = "camera_model" if args.modality == "camera" else "model"
-    out = {**bench_environment(bf16=False), **out}  # eval runs every network in fp32
+    env = bench_environment(
+        bf16=out.get("bf16", False),
+        runtime=out.get("runtime", "pytorch-eager"),
+        precision=out.get("precision"),
+    )
+    out = {**env, **out}
     out.update(
         {
             "sequence": args.seq,
@@ -97,6 +123,19 @@ def _report(args: argparse.Namespace, out: dict, frames: range, *, epe_unit: str
         print(dumps_finite(out))  # inf/NaN -> null, each named in "notes"
         return 0
     print(format_table(out["rows"], epe_unit=epe_unit))
+    agree = out.get("reference_agreement")
+    if agree:
+        rel = ", ".join(
+            f"{k} {'-' if v is None else f'{100 * v:.2f} %'}"
+            for k, v in agree["relative_difference"].items()
+        )
+        print(
+            f"\n{out.get('runtime')} {out.get('precision')} against "
+            f"{agree['reference_runtime']['runtime']} fp32: {rel} (tolerance "
+            f"{100 * agree['tolerance']:.0f} %, within: {agree['within_tolerance']}); flow "
+            f"difference max {agree['flow_max_abs_diff_cells']:.2g} cells, mean "
+            f"{agree['flow_mean_abs_diff_cells']:.2g}"
+        )
     if out["comparison"]:
         print()
         print(format_comparison(out["comparison"], model=model))
@@ -126,7 +165,7 @@ def _run_grid(args: argparse.Namespace, seq, frames: range) -> int:
     from flowcore.pipeline import FlowPipeline
 
     note = None
-    kwargs = {}
+    kwargs = {"runtime": args.runtime, "bf16_autocast": args.precision == "bf16"}
     if args.tile_cells is not None:
         if args.tile_cells < 0 or 0 < args.tile_cells < 32:
             raise FlowvizError(f"--tile-cells {args.tile_cells}: need 0 (whole grid) or >= 32")
@@ -136,12 +175,31 @@ def _run_grid(args: argparse.Namespace, seq, frames: range) -> int:
     except FlowvizError as exc:
         if args.checkpoint is not None:
             raise
-        pipeline = FlowPipeline.untrained()
+        pipeline = FlowPipeline.untrained(
+            runtime=args.runtime, bf16_autocast=args.precision == "bf16"
+        )
         note = f"untrained weights ({exc})"
         print(f"flowviz eval: warning: {note}", file=sys.stderr)
-    out = evaluate(seq, pipeline, frames=frames, baselines=args.baselines, progress=True)
+    reference = None
+    if args.reference_runtime is not None:
+        from dataclasses import replace
+
+        reference = replace(
+            pipeline,
+            runtime=args.reference_runtime,
+            bf16_autocast=False,
+            runners=type(pipeline.runners)(),
+        )
+    out = evaluate(
+        seq, pipeline, frames=frames, baselines=args.baselines, progress=True, reference=reference
+    )
+    info = pipeline.runtime_info()  # after the run: a fallback shows here
     out.update(
         {
+            "runtime": info["runtime"],
+            "precision": info["precision"],
+            "bf16": info["precision"] == "bf16",
+            "runtime_info": info,
             "checkpoint": str(pipeline.checkpoint_path) if pipeline.checkpoint_path else None,
             "tile_cells": pipeline.tile_cells,
             "note": note,

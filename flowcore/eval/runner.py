@@ -48,9 +48,15 @@ def evaluate(
     progress: bool = True,
     kiss_icp: bool = True,
     teacher: bool = True,
+    reference: FlowPipeline | None = None,
 ) -> dict:
     """Rows for the model (and the baselines, the label-free teacher among them) over
-    pairs within ``frames``."""
+    pairs within ``frames``.
+
+    ``reference``: a second pipeline for the same network (PyTorch eager fp32, say) run on
+    the same pairs as the row ``model_reference``; the result then holds
+    ``reference_agreement`` (:func:`reference_agreement`): the rows' relative differences
+    and the flows' largest and mean difference in cells."""
     if len(frames) < 2:
         raise ValueError(f"need at least two frames, got {frames}")
     methods: dict[str, FlowFn | None] = {"model": None}
@@ -64,6 +70,9 @@ def evaluate(
         )
         if teacher and _has_kiss_icp():
             methods["teacher"] = _teacher_fn(seq, frames)
+    if reference is not None:
+        methods["model_reference"] = _pipeline_fn(reference)
+    flow_diff = {"max": 0.0, "sum": 0.0, "n": 0}
     accs = {name: MethodAccumulator(name) for name in methods}
     frame_prev, grid_prev = seq.frame(frames.start), None
     # The bar is closed on errors too, so it is not redrawn after the error message.
@@ -77,6 +86,13 @@ def evaluate(
                 )
                 accs[name].add(r, r.timings_ms["inference"])
                 grid_prev, grid_next = r.grid_1, r.grid_2
+                if name == "model":
+                    model_flow = r.flow_fw
+                elif name == "model_reference":
+                    d = np.abs(r.flow_fw - model_flow)
+                    flow_diff["max"] = max(flow_diff["max"], float(d.max()))
+                    flow_diff["sum"] += float(d.mean())
+                    flow_diff["n"] += 1
             frame_prev, grid_prev = frame_next, grid_next
             bar.update(1)
     rows = [
@@ -97,7 +113,50 @@ def evaluate(
                 )
             if kiss_motions is None:
                 notes.append(f"vs_kiss_icp is null: {row.get('note')}")
-    return {"rows": rows, "n_pairs": len(frames) - 1, "notes": notes}
+    out = {"rows": rows, "n_pairs": len(frames) - 1, "notes": notes}
+    if reference is not None:
+        by_name = {r["method"]: r for r in rows}
+        out["reference_agreement"] = reference_agreement(
+            by_name["model"], by_name["model_reference"], flow_diff
+        )
+        out["reference_agreement"]["reference_runtime"] = reference.runtime_info()
+    return out
+
+
+# eval rows an approximation (another runtime, a lower precision) is held to, relative to
+# the fp32 PyTorch rows (issue 19)
+AGREEMENT_KEYS = ("are_1e3_deg_per_m", "ate_pct", "iou_pct")
+AGREEMENT_TOLERANCE = 0.02
+
+
+def reference_agreement(row: dict, ref: dict, flow_diff: dict) -> dict:
+    """|row - ref| / |ref| for ARE, ATE and IoU, whether each is within 2 %, the time
+    ratio, and the flows' max / mean absolute difference (cells, forward flow, all pairs)."""
+    rel = {}
+    for k in AGREEMENT_KEYS:
+        a, b = row.get(k), ref.get(k)
+        rel[k] = None if a is None or b is None else abs(a - b) / max(abs(b), 1e-12)
+    known = [v for v in rel.values() if v is not None]
+    ms, ms_ref = row.get("ms_per_pair"), ref.get("ms_per_pair")
+    return {
+        "relative_difference": rel,
+        "tolerance": AGREEMENT_TOLERANCE,
+        "within_tolerance": all(v <= AGREEMENT_TOLERANCE for v in known) if known else None,
+        "flow_max_abs_diff_cells": flow_diff["max"],
+        "flow_mean_abs_diff_cells": flow_diff["sum"] / flow_diff["n"] if flow_diff["n"] else None,
+        "ms_per_pair": ms,
+        "reference_ms_per_pair": ms_ref,
+        "ratio_reference_over_model_ms": None if not ms or not ms_ref else ms_ref / ms,
+    }
+
+
+def _pipeline_fn(pipeline: FlowPipeline) -> FlowFn:
+    """A flow method that runs ``pipeline``'s network (tiles and runtime included)."""
+
+    def fn(inputs):
+        return pipeline.infer(inputs.x1, inputs.x2)
+
+    return fn
 
 
 def _has_kiss_icp() -> bool:

@@ -19,6 +19,7 @@ the plain loop the others are tested against.
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import lru_cache
 
 import torch
 import torch.nn.functional as F
@@ -153,6 +154,56 @@ def correlation_local_bmm(
     return out.view(b, h, w, n * n).permute(0, 3, 1, 2)
 
 
+@lru_cache(maxsize=32)
+def _band_index(hi: int, wj: int, k: int) -> Tensor:
+    """Flat indices into the (hi wj) x ((hi + 2k)(wj + 2k)) product of
+    :func:`correlation_window_gather`: for frame-1 cell (i, j) and displacement (i_row,
+    i_col), the frame-2 cell (i + i_row, j + i_col) of the k-padded map; (hi wj n n,)."""
+    n, hq, wq = 2 * k + 1, hi + 2 * k, wj + 2 * k
+    i = torch.arange(hi).view(hi, 1, 1, 1)
+    j = torch.arange(wj).view(1, wj, 1, 1)
+    i_row = torch.arange(n).view(1, 1, n, 1)
+    i_col = torch.arange(n).view(1, 1, 1, n)
+    return ((i * wj + j) * (hq * wq) + (i + i_row) * wq + j + i_col).reshape(-1)
+
+
+def correlation_window_gather(
+    f1: Tensor, f2: Tensor, *, max_displacement: int = 20, stride: int = 2
+) -> Tensor:
+    """Correlation as one batched matmul of all cells against all cells per residue class,
+    and one gather of the wanted products.
+
+    f1, f2: (B, C, H, W) -> (B, n * n, H, W). As in :func:`correlation_local_bmm` the maps
+    split by parity into s^2 stride-1 problems of radius k = r / s; here each is a single
+    (Hi Wj x C) @ (C x (Hi + 2k)(Wj + 2k)) product of every frame-1 cell with every cell of
+    the k-padded frame-2 map, batched over B and the residue classes, and the n^2 wanted
+    products per cell come out by one gather with constant indices. Only reshapes,
+    permutes, one matmul and one gather: the graph exports as it is to ONNX / OpenVINO
+    (the local-window form needs ``as_strided``), and at tile size (20 x 20 features: 2x
+    the useful work) it is one large GEMM instead of one small one per batch item; on a
+    whole 400-cell grid (52 x 52) it computes ~5x the useful products.
+    """
+    n = _check(f1, f2, max_displacement, stride)
+    b, c, h, w = f1.shape
+    s, r, k = stride, max_displacement, max_displacement // stride
+    ph, pw = (-h) % s, (-w) % s  # to whole residue classes; cropped at the end
+    if ph or pw:
+        f1, f2 = F.pad(f1, (0, pw, 0, ph)), F.pad(f2, (0, pw, 0, ph))
+    hi, wj = (h + ph) // s, (w + pw) // s
+    hq, wq = hi + 2 * k, wj + 2 * k
+    # (B s s, Hi Wj, C): residue (p_row, p_col) of frame 1, FlowNet's 1/C on the smaller side
+    a = (f1 * (1.0 / c)).reshape(b, c, hi, s, wj, s).permute(0, 3, 5, 2, 4, 1)
+    a = a.reshape(b * s * s, hi * wj, c)
+    # (B s s, C, Hq Wq): padded by r = k s, index s (i + k) + p of the padded map holds f2[s i + p]
+    q = F.pad(f2, (r, r, r, r)).reshape(b, c, hq, s, wq, s).permute(0, 3, 5, 1, 2, 4)
+    q = q.reshape(b * s * s, c, hq * wq)
+    prod = torch.bmm(a, q).reshape(b * s * s, hi * wj * hq * wq)
+    out = prod[:, _band_index(hi, wj, k).to(prod.device)]  # (B s s, Hi Wj n n)
+    out = out.reshape(b, s, s, hi, wj, n * n).permute(0, 5, 3, 1, 4, 2)
+    out = out.reshape(b, n * n, h + ph, w + pw)
+    return out[:, :, :h, :w] if ph or pw else out
+
+
 def correlation(f1: Tensor, f2: Tensor, *, max_displacement: int = 20, stride: int = 2) -> Tensor:
     """FlowNetC correlation, the fastest formulation measured on CPU (see module docstring).
 
@@ -169,4 +220,5 @@ CORRELATION_METHODS: dict[str, CorrelationFn] = {
     "unfold_chunked": correlation_unfold,
     "row_band_bmm": correlation_row_bmm,
     "local_window_bmm": correlation_local_bmm,
+    "window_gather": correlation_window_gather,
 }

@@ -222,23 +222,51 @@ class FlowNetC(nn.Module):
         reduced_field); values are flow_2_from_1 in input-grid cells, channel 0 = d_col.
         """
         self._check_inputs(grid_1, grid_2)
-        b, _, h, w = grid_1.shape
+        b = grid_1.shape[0]
+        feats = self._encode(torch.cat([grid_1, grid_2], dim=0))
+        f1, f2 = feats["conv3"][:b], feats["conv3"][b:]
+        return self._head(feats, f1, f2, slice(0, b), grid_1)
+
+    def forward_pair(self, grid_1: Tensor, grid_2: Tensor) -> tuple[list[Tensor], list[Tensor]]:
+        """Both directions at once: (flows of grid_2 <- grid_1, flows of grid_1 <- grid_2),
+        each as :meth:`forward` returns them.
+
+        The same numbers as ``forward(cat(g1, g2), cat(g2, g1))`` split in halves, but the
+        shared encoder (half of a pass) sees each grid once instead of twice: the correlation
+        and everything after it run on the batch of both directions.
+        """
+        self._check_inputs(grid_1, grid_2)
+        b = grid_1.shape[0]
+        feats = self._encode(torch.cat([grid_1, grid_2], dim=0))
+        c3 = feats["conv3"]
+        f_a = c3  # (2B, ...): grid 1 then grid 2 = the "first" frame of each direction
+        f_b = torch.cat([c3[b:], c3[:b]], dim=0)
+        flows = self._head(feats, f_a, f_b, slice(None), grid_1)
+        return [f[:b] for f in flows], [f[b:] for f in flows]
+
+    def _encode(self, x: Tensor) -> dict[str, Tensor]:
+        """(N, C, H, W) grids -> the shared encoder's features, padded to the total stride."""
         s = self.total_stride
-        pad_h, pad_w = (-h) % s, (-w) % s
-        # Both frames through the shared encoder as one batch; zero padding = empty cells.
-        x = torch.cat([grid_1, grid_2], dim=0)
-        if pad_h or pad_w:
+        pad_h, pad_w = (-x.shape[2]) % s, (-x.shape[3]) % s
+        if pad_h or pad_w:  # zero padding = empty cells
             x = F.pad(x, (0, pad_w, 0, pad_h))
         if self.channels_last:
             # With the NHWC weights, an NHWC input keeps every layer on oneDNN's NHWC
             # kernels (the class docstring; measured in docs/model.md).
             x = x.contiguous(memory_format=torch.channels_last)
-        feats = self.feature_encoder(x)
-        f1, f2 = feats["conv3"][:b], feats["conv3"][b:]
+        return self.feature_encoder(x)
+
+    def _head(
+        self, feats: dict[str, Tensor], f1: Tensor, f2: Tensor, first: slice, like: Tensor
+    ) -> list[Tensor]:
+        """Correlation of conv3 features f1 against f2 (N, C', h, w), context and decoder;
+        ``feats[name][first]`` are the first frames' encoder skips. Flows in ``like``'s dtype,
+        cropped to its H x W."""
+        h, w = like.shape[-2:]
         corr = F.leaky_relu(self.correlation_fn(f1, f2), self.leaky_slope)
         ctx = self.context_encoder(torch.cat([self.redir(f1), corr], dim=1))
         skips = {
-            level: (feats[name][:b] if kind == "feature" else ctx[name])
+            level: (feats[name][first] if kind == "feature" else ctx[name])
             for level, (kind, name) in self.skip_taps.items()
         }
         top = ctx[list(ctx)[-1]]
@@ -247,7 +275,7 @@ class FlowNetC(nn.Module):
             stride = 2**level
             hs, ws = math.ceil(h / stride), math.ceil(w / stride)
             # Back to the caller's dtype and layout (under bf16 autocast the convs run in bf16).
-            flows.append(flow[:, :, :hs, :ws].to(grid_1.dtype).contiguous() * float(stride))
+            flows.append(flow[:, :, :hs, :ws].to(like.dtype).contiguous() * float(stride))
         return flows
 
 

@@ -64,8 +64,30 @@ def _cut(x: torch.Tensor, origins: list[tuple[int, int]], th: int, tw: int) -> t
     return torch.cat([x[..., r : r + th, c : c + tw] for r, c in origins])
 
 
+# (x_1, x_2) (N, C, h, w) -> (flow_{2<-1}, flow_{1<-2}), each (N, 2, h, w) in cells
+TilePairFn = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+
+
 def tiled_flow(
     flow_fn: TileFlowFn,
+    x1: torch.Tensor,
+    x2: torch.Tensor,
+    *,
+    tile: int,
+    overlap: int = 16,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`tiled_pair_flow` for a one-direction ``flow_fn``, called once on the batch of
+    both directions (``flow_fn(cat(a, b), cat(b, a))``)."""
+
+    def pair_fn(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        f = flow_fn(torch.cat([a, b]), torch.cat([b, a]))
+        return f[: a.shape[0]], f[a.shape[0] :]
+
+    return tiled_pair_flow(pair_fn, x1, x2, tile=tile, overlap=overlap)
+
+
+def tiled_pair_flow(
+    pair_fn: TilePairFn,
     x1: torch.Tensor,
     x2: torch.Tensor,
     *,
@@ -83,22 +105,20 @@ def tiled_flow(
         )
     b, _, h, w = x1.shape
     if h <= tile and w <= tile:
-        f = flow_fn(torch.cat([x1, x2]), torch.cat([x2, x1]))
-        return f[:b], f[b:]
+        return pair_fn(x1, x2)
     th, tw = min(tile, h), min(tile, w)
     overlap = min(overlap, th - 1, tw - 1)
     rows, cols = tile_starts(h, th, overlap), tile_starts(w, tw, overlap)
     origins = [(r, c) for r in rows for c in cols]  # as tile_origins
     ramp_r, ramp_c = blend_ramp(th, axis_overlap(rows, th)), blend_ramp(tw, axis_overlap(cols, tw))
     t1, t2 = _cut(x1, origins, th, tw), _cut(x2, origins, th, tw)
-    flows = flow_fn(torch.cat([t1, t2]), torch.cat([t2, t1]))  # (2 * n * B, 2, th, tw)
-    n = len(origins)
-    wt = (ramp_r[:, None] * ramp_c[None, :]).to(flows)
-    out = flows.new_zeros(2 * b, 2, h, w)
-    wsum = flows.new_zeros(1, 1, h, w)
+    fw, bw = pair_fn(t1, t2)  # (n * B, 2, th, tw) each
+    wt = (ramp_r[:, None] * ramp_c[None, :]).to(fw)
+    out = fw.new_zeros(2 * b, 2, h, w)
+    wsum = fw.new_zeros(1, 1, h, w)
     for k, (r, c) in enumerate(origins):
-        out[:b, :, r : r + th, c : c + tw] += flows[k * b : (k + 1) * b] * wt
-        out[b:, :, r : r + th, c : c + tw] += flows[(n + k) * b : (n + k + 1) * b] * wt
+        out[:b, :, r : r + th, c : c + tw] += fw[k * b : (k + 1) * b] * wt
+        out[b:, :, r : r + th, c : c + tw] += bw[k * b : (k + 1) * b] * wt
         wsum[..., r : r + th, c : c + tw] += wt
     out = out / wsum
     return out[:b], out[b:]
