@@ -12,7 +12,9 @@ camera network and the camera views and extraction offer ``dis`` and ``gt`` only
 
 from __future__ import annotations
 
+import logging
 import sys
+import time
 from dataclasses import replace
 
 from app.catalogue import Catalogue, Opener, default_opener, normalise_seq_id
@@ -29,6 +31,8 @@ from flowcore.camera.network import (
 from flowcore.errors import FlowvizError
 from flowcore.model.precision import resolve_precision
 from flowcore.pipeline import FlowPipeline
+
+log = logging.getLogger("flowviz.app")
 
 
 def load_pipeline(config: ServeConfig) -> tuple[FlowPipeline, ModelOrigin]:
@@ -62,6 +66,25 @@ def load_camera_network(config: ServeConfig) -> CameraNetwork | None:
     return load_default_camera_network()  # a shipped file that does not load: an error
 
 
+def warm_up(pipeline: FlowPipeline) -> None:
+    """Run the network once on an empty grid pair, so that a graph runtime builds (or
+    reads from its disk cache) and checks its graph at start-up, not on the first frame."""
+    import torch
+
+    size = pipeline.spec.size
+    x = torch.zeros(1, pipeline.model_config.in_channels, size, size)
+    t0 = time.perf_counter()
+    pipeline.infer(x, x)
+    info = pipeline.runtime_info()
+    log.info(
+        "network runtime %s %s ready in %.1f s%s",
+        info["runtime"],
+        info["precision"],
+        time.perf_counter() - t0,
+        f" (fell back: {info['fallback_reason']})" if info.get("fallback_reason") else "",
+    )
+
+
 FROM_CONFIG = object()  # build_services' camera_network default: load what config names
 
 
@@ -77,7 +100,10 @@ def build_services(
     (tests), ``camera_network`` (a network or None: none) to skip loading the configured one."""
     if pipeline is None:
         pipeline, origin = load_pipeline(config)
-        pipeline = replace(pipeline, bf16_autocast=resolve_precision(config.precision))
+        pipeline = replace(
+            pipeline, bf16_autocast=resolve_precision(config.precision), runtime=config.runtime
+        )
+        warm_up(pipeline)
     if camera_network is FROM_CONFIG:
         camera_network = load_camera_network(config)
     origin = origin or ModelOrigin(

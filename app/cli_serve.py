@@ -98,6 +98,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="auto",
         help="network inference precision (default auto: bf16 autocast where the CPU has bf16 units)",
     )
+    p.add_argument(
+        "--runtime",
+        choices=("auto", "pytorch", "openvino", "onnxruntime"),
+        default="auto",
+        help="where the network runs (default auto: OpenVINO where installed, else PyTorch; one "
+        "that is absent or fails its check against PyTorch falls back to PyTorch)",
+    )
 
 
 def _port(text: str) -> int:
@@ -141,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
         port=args.port,
         viser_port=args.viser_port,
         precision=args.precision,
+        runtime=args.runtime,
         allow_hosts=tuple(args.allow_host),
         token=None if args.host in LOOPBACK_HOSTS else new_token(),
     )

@@ -1,4 +1,5 @@
-"""What the state caches per frame: the pipeline's result and its renderings, made lazily.
+"""What the state caches per frame: the pipeline's flow at once, its analysis and its
+renderings made lazily.
 
 Renderings (view PNGs for the page, coloured views and thumbnails for the viewer) are pure
 functions of the result, so they are kept beside it and count towards the cache's size.
@@ -12,19 +13,37 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
 
-from flowcore.losses import LossConfig
-from flowcore.pipeline import PairResult
+from flowcore.losses import LossConfig, reweight_losses
+from flowcore.pipeline import PairFlow, PairResult
+
+
+def analysis_settings(config: LossConfig) -> LossConfig:
+    """``config`` with its weights ``w_*`` at their defaults: what a pair's flow, masks,
+    fit and unweighted loss terms depend on (the weights only re-weight the terms,
+    :func:`flowcore.losses.reweight_losses`)."""
+    base = LossConfig()
+    return dataclasses.replace(
+        config,
+        **{
+            f.name: getattr(base, f.name)
+            for f in dataclasses.fields(LossConfig)
+            if f.name.startswith("w_")
+        },
+    )
 
 
 @dataclass(frozen=True)
 class ResultKey:
-    """A result depends on the pair, the weights of the model and the loss settings."""
+    """A result depends on the pair, the model's weights (their sha256: a Reset to weights
+    already computed with finds their results again) and the loss settings other than the
+    weights (:func:`analysis_settings`)."""
 
     seq: str
     index: int
-    model_version: int
-    loss_config: LossConfig  # frozen, hashable
+    weights: str
+    analysis: LossConfig  # frozen, hashable; weights at their defaults
 
 
 @dataclass
@@ -61,15 +80,84 @@ class Renderings:
 
 
 @dataclass
-class CachedPair(Renderings):
-    result: PairResult
+class PairEntry(Renderings):
+    """One cached pair: its flow at once, its analysis (losses, masks, fit, boxes, metrics)
+    made on first use (:meth:`result`), each once, and its renderings."""
+
+    flow: PairFlow
     key: ResultKey
+    analyse: Callable[[PairFlow], PairResult] = field(repr=False)
+    _result: PairResult | None = field(default=None, repr=False)
+    _analysis_lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
     _result_nbytes: int | None = field(default=None, repr=False)
+    _seen: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def analysed(self) -> bool:
+        return self._result is not None
+
+    def seen_with(self, loss_config: LossConfig) -> CachedPair:
+        """This entry as seen with ``loss_config``'s weights (the same object each time)."""
+        with self.lock:
+            hit = self._seen.get(loss_config)
+            if hit is None:
+                while len(self._seen) >= 4:
+                    self._seen.pop(next(iter(self._seen)))
+                hit = self._seen[loss_config] = CachedPair(self, loss_config)
+            return hit
+
+    def result(self) -> PairResult:
+        """The full result (computed on the first call, in the caller's thread)."""
+        if self._result is None:
+            with self._analysis_lock:
+                if self._result is None:
+                    self._result = self.analyse(self.flow)
+                    self._result_nbytes = None
+        return self._result
 
     def nbytes(self) -> int:
         if self._result_nbytes is None:
-            self._result_nbytes = result_nbytes(self.result)
+            self._result_nbytes = result_nbytes(
+                self._result if self._result is not None else self.flow
+            )
         return self._result_nbytes + self.rendered_nbytes()
+
+
+@dataclass
+class CachedPair:
+    """A cached pair as a client sees it: the shared :class:`PairEntry` with the loss
+    terms weighted by the current weights (``result.losses``); renderings are shared."""
+
+    entry: PairEntry
+    loss_config: LossConfig
+    _result: PairResult | None = field(default=None, repr=False)
+
+    @property
+    def key(self) -> ResultKey:
+        return self.entry.key
+
+    @property
+    def flow(self) -> PairFlow:
+        return self.entry.flow
+
+    @property
+    def analysed(self) -> bool:
+        return self.entry.analysed
+
+    @property
+    def result(self) -> PairResult:
+        if self._result is None:
+            r = self.entry.result()
+            self._result = dataclasses.replace(
+                r, losses=reweight_losses(r.losses, self.loss_config)
+            )
+        return self._result
+
+    def memo(self, name, make):
+        return self.entry.memo(name, make)
+
+    def nbytes(self) -> int:
+        return self.entry.nbytes()
 
 
 def result_nbytes(result) -> int:
@@ -80,6 +168,8 @@ def result_nbytes(result) -> int:
 
     def visit(obj) -> None:
         nonlocal total
+        if isinstance(obj, torch.Tensor):
+            obj = obj.numpy() if obj.device.type == "cpu" else obj
         if isinstance(obj, np.ndarray):
             if id(obj) not in seen:
                 seen.add(id(obj))

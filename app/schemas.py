@@ -59,6 +59,11 @@ class ModelOut(BaseModel):
     note: str | None
     finetuned: bool
     parameters: int
+    runtime: str = Field(description="where the network runs: pytorch-eager, openvino, ...")
+    precision: str = Field(description="the network's precision: fp32 or bf16")
+    runtime_fallback: str | None = Field(
+        default=None, description="why the requested runtime was not used (null: it was)"
+    )
 
 
 class HealthOut(BaseModel):

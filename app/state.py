@@ -26,7 +26,7 @@ import threading
 import time
 from collections import OrderedDict
 from collections.abc import Callable
-from concurrent.futures import Future
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Literal
 
@@ -38,14 +38,16 @@ from app.catalogue import Catalogue
 from app.config import ServeConfig
 from app.jobs import FinetuneJob, FinetuneSettings, JobRegistry
 from app.model_store import ModelStore
-from app.results import CachedPair, ResultKey
+from app.results import CachedPair, PairEntry, ResultKey, analysis_settings
 from app.trajectory import Track, estimated_track, first_missing, reference_track
-from app.views import render_view
+from app.views import FLOW_ONLY_VIEWS, render_flow_view, render_view
 from app.work import LEASE_S, WorkJob, WorkQueue
 from flowcore.camera.network import CameraNetwork
 from flowcore.errors import FlowvizError
 from flowcore.frame import Frame, Sequence
+from flowcore.grid import GridMap
 from flowcore.losses import LossConfig
+from flowcore.model.runtime import weights_sha256
 from flowcore.pipeline import FlowPipeline
 from flowcore.viz import encode_png
 
@@ -96,6 +98,9 @@ class ModelInfo:
     note: str | None
     finetuned: bool
     parameters: int
+    runtime: str = "pytorch-eager"
+    precision: str = "fp32"
+    runtime_fallback: str | None = None
 
 
 @dataclass(frozen=True)
@@ -129,12 +134,21 @@ class AppState:
         self._base_pipeline = pipeline
         self._loss_config = pipeline.loss_config
         self._model_version = 0
+        # the cache key's weights: sha256 of the served weights (the loaded ones' is kept, so
+        # a Reset finds the results computed with them again)
+        self._loaded_weights = weights_sha256(pipeline.model)
+        self._weights = self._loaded_weights
         self._finetuned = False
         self._settings = FinetuneSettings()
-        self.cache: LruCache[CachedPair] = LruCache(config.cache, CachedPair.nbytes)
+        self.cache: LruCache[PairEntry] = LruCache(config.cache, PairEntry.nbytes)
         self._inflight: dict[ResultKey, Future] = {}
+        # after a pair's flow: its analysis (losses, masks, fit) in the background, and the
+        # next scan loaded and gridded while the network runs (one thread each)
+        self._analysis_pool = ThreadPoolExecutor(1, thread_name_prefix="flowviz-analysis")
+        self._grid_pool = ThreadPoolExecutor(1, thread_name_prefix="flowviz-grid")
+        self._grids: OrderedDict[tuple[str, int], Future] = OrderedDict()
         self._frames: OrderedDict[tuple[str, int], Frame] = OrderedDict()
-        self._motions: dict[tuple[str, int, LossConfig], dict[int, np.ndarray]] = {}
+        self._motions: dict[tuple[str, str, LossConfig], dict[int, np.ndarray]] = {}
         self._reference: dict[str, tuple[np.ndarray | None, str | None]] = {}
         self.jobs = JobRegistry()
         self.work = WorkQueue()  # long work: trajectory pairs, extractions (app.work)
@@ -294,6 +308,9 @@ class AppState:
 
     def model_info(self) -> ModelInfo:
         with self.lock:
+            pipeline = self._base_pipeline
+        info = pipeline.runtime_info()  # may build a runner: outside the lock
+        with self.lock:
             model = self._base_pipeline.model
             origin = self.model_store.origin
             return ModelInfo(
@@ -305,6 +322,9 @@ class AppState:
                 note=origin.note,
                 finetuned=self._finetuned,
                 parameters=sum(p.numel() for p in model.parameters()),
+                runtime=info["runtime"],
+                precision=info["precision"],
+                runtime_fallback=info.get("fallback_reason"),
             )
 
     def model_copy(self) -> tuple[torch.nn.Module, int]:
@@ -317,10 +337,12 @@ class AppState:
         """Serve ``model`` from now on, unless the model changed since ``based_on_version``
         (a Reset or another finetune): then nothing happens and None is returned."""
         model.eval()
+        weights = weights_sha256(model)
         with self.lock:
             if self._model_version != based_on_version:
                 return None
             self._base_pipeline = replace(self._base_pipeline, model=model)
+            self._weights = weights
             self._model_version += 1
             self._finetuned = True
             version = self._model_version
@@ -332,6 +354,7 @@ class AppState:
         fresh = self.model_store.fresh_model()
         with self.lock:
             self._base_pipeline = replace(self._base_pipeline, model=fresh)
+            self._weights = self._loaded_weights
             self._model_version += 1
             self._finetuned = False
             version = self._model_version
@@ -355,11 +378,77 @@ class AppState:
 
     # -- pair results -------------------------------------------------------------------------
     def _key(self, seq: str, index: int) -> ResultKey:
-        return ResultKey(seq, index, self._model_version, self._loss_config)
+        return ResultKey(seq, index, self._weights, analysis_settings(self._loss_config))
+
+    def _table_key(self, seq: str) -> tuple[str, str, LossConfig]:
+        """The trajectory table of the served weights and settings (not the loss weights:
+        they change no motion)."""
+        return (seq, self._weights, analysis_settings(self._loss_config))
+
+    def _seen(self, entry: PairEntry) -> CachedPair:
+        return entry.seen_with(self._loss_config)
 
     def cached_pair(self, seq: str, index: int) -> CachedPair | None:
         with self.lock:
-            return self.cache.peek(self._key(seq, index))
+            hit = self.cache.peek(self._key(seq, index))
+            return None if hit is None else self._seen(hit)
+
+    def analysed(self, entry: CachedPair):
+        """The pair's full result (its analysis made now if the background has not yet),
+        with its motion kept for the trajectory."""
+        result = entry.result
+        self._after_analysis(entry.entry)
+        return result
+
+    def _after_analysis(self, entry: PairEntry) -> None:
+        result = entry.result()
+        with self.lock:
+            if self.cache.peek(entry.key) is entry:
+                self.cache.resize(entry.key)
+            table = self._motions.get((entry.key.seq, entry.key.weights, entry.key.analysis))
+            if table is None or entry.key.index not in table:
+                self._remember_motion(entry.key.seq, entry.key, result.T_2_from_1)
+            self.last_compute_ms = {**self.last_compute_ms, **result.timings_ms}
+
+    def _analyse_later(self, entry: PairEntry) -> None:
+        def job() -> None:
+            try:
+                self._after_analysis(entry)
+            except Exception:  # shown again to whoever asks for the result
+                log.exception("analysis of %s frame %d failed", entry.key.seq, entry.key.index)
+
+        try:
+            self._analysis_pool.submit(job)
+        except RuntimeError:  # shut down: the state is closing
+            pass
+
+    def _grid_ahead(self, seq: str, index: int, pipeline: FlowPipeline) -> None:
+        """Load and grid frame ``index`` in the background (while the network runs)."""
+        n = len(self.sequence(seq))
+        with self.lock:
+            if not 0 <= index < n or (seq, index) in self._grids:
+                return
+
+            def job() -> GridMap:
+                return pipeline.grids(self.frame(seq, index))
+
+            try:
+                self._grids[(seq, index)] = self._grid_pool.submit(job)
+            except RuntimeError:
+                return
+            while len(self._grids) > FRAME_CACHE_ENTRIES:
+                self._grids.popitem(last=False)
+
+    def _grid_ready(self, seq: str, index: int) -> GridMap | None:
+        """The grid of frame ``index`` if it was made ahead (waits for it if under way)."""
+        with self.lock:
+            fut = self._grids.pop((seq, index), None)
+        if fut is None:
+            return None
+        try:
+            return fut.result()
+        except Exception:
+            return None  # gridded again in the caller's thread, which raises the error
 
     def pair(self, seq: str, index: int) -> CachedPair:
         """The result of the pair (index-1, index), computed once and cached.
@@ -375,7 +464,7 @@ class AppState:
             key = self._key(seq, index)
             hit = self.cache.get(key)
             if hit is not None:
-                return hit
+                return self._seen(hit)
             fut = self._inflight.get(key)
             owner = fut is None
             if owner:
@@ -385,22 +474,25 @@ class AppState:
                 # while playing forward, frame index-1 was gridded as the previous pair's frame 2
                 prev = self.cache.peek(self._key(seq, index - 1)) if index > 1 else None
         if not owner:
-            return fut.result()
+            return self._seen(fut.result())
         try:
             frame_1, frame_2 = self.frame(seq, index - 1), self.frame(seq, index)
+            grid_1 = prev.flow.grid_2 if prev is not None else self._grid_ready(seq, index - 1)
+            grid_2 = self._grid_ready(seq, index)
             with self._compute_gate:
                 t0 = time.perf_counter()
-                grid_1 = prev.result.grid_2 if prev is not None else None
-                result = pipeline.run(frame_1, frame_2, grid_1=grid_1)
+                self._grid_ahead(seq, index + 1, pipeline)  # the next scan, during the network
+                flow = pipeline.run_flow(frame_1, frame_2, grid_1=grid_1, grid_2=grid_2)
                 wall_ms = 1000.0 * (time.perf_counter() - t0)
-            entry = CachedPair(result, key=key)
+            # the analysis comes after the flow is shown (or when a client asks for it first)
+            entry = PairEntry(flow, key, pipeline.analyse)
             with self.lock:
                 self.cache.put(key, entry)
-                self._remember_motion(seq, key, result.T_2_from_1)
                 self._inflight.pop(key, None)
-                self.last_compute_ms = {**result.timings_ms, "wall": round(wall_ms, 2)}
+                self.last_compute_ms = {**flow.timings_ms, "wall": round(wall_ms, 2)}
             fut.set_result(entry)
-            return entry
+            self._analyse_later(entry)
+            return self._seen(entry)
         except BaseException as exc:
             with self.lock:
                 self._inflight.pop(key, None)
@@ -410,10 +502,11 @@ class AppState:
     def _remember_motion(self, seq: str, key: ResultKey, T_2_from_1: np.ndarray) -> None:
         """Keep the pair's motion for the trajectory (survives cache eviction; 128 B a pair).
 
-        One table per (sequence, model version, loss settings), the newest
-        :data:`MOTION_TABLES` of them: every slider move starts a new table.
+        One table per (sequence, weights, loss settings but the weights), the newest
+        :data:`MOTION_TABLES` of them: a slider move keeps the table (the motion does not
+        depend on the loss weights), a finetune starts a new one.
         """
-        table_key = (seq, key.model_version, key.loss_config)
+        table_key = (seq, key.weights, key.analysis)
         table = self._motions.pop(table_key, {})
         table[key.index] = T_2_from_1
         self._motions[table_key] = table  # re-inserted: newest last
@@ -427,14 +520,18 @@ class AppState:
 
     def view_rgb(self, entry: CachedPair, view: str) -> np.ndarray:
         """(H, W, 3) uint8 colouring of one view of a cached result (read-only, memoised)."""
-        return self.rendered(entry, f"rgb:{view}", lambda: render_view(entry.result, view))
+        if view in FLOW_ONLY_VIEWS or view in entry.flow.grid_2.layer_names:
+            # the first image: from the flow, without waiting for the analysis
+            return self.rendered(entry, f"rgb:{view}", lambda: render_flow_view(entry.flow, view))
+        return self.rendered(entry, f"rgb:{view}", lambda: render_view(self.analysed(entry), view))
 
     def rendered(self, entry: CachedPair, name: str, make):
         """Memoise a rendering on a cache entry, keeping the cache's byte count right."""
         value, new = entry.memo(name, make)
         if new:
             with self.lock:
-                self.cache.resize(entry.key)
+                if self.cache.peek(entry.key) is entry.entry:
+                    self.cache.resize(entry.key)
         return value
 
     def cache_stats(self) -> CacheStats:
@@ -470,16 +567,14 @@ class AppState:
             self.check_frame(seq, compute_to)
             while computed < cap:
                 with self.lock:
-                    motions = dict(
-                        self._motions.get((seq, self._model_version, self._loss_config), {})
-                    )
+                    motions = dict(self._motions.get(self._table_key(seq), {}))
                 missing = first_missing(motions, compute_to + 1)
                 if missing is None:
                     break
-                self.pair(seq, missing)
+                self.analysed(self.pair(seq, missing))
                 computed += 1
         with self.lock:
-            motions = dict(self._motions.get((seq, self._model_version, self._loss_config), {}))
+            motions = dict(self._motions.get(self._table_key(seq), {}))
         poses, note = self.reference_poses(seq)
         est = estimated_track(motions)
         ref = None if poses is None else reference_track(poses)
@@ -491,7 +586,7 @@ class AppState:
         model version and weights: a second client asking joins (and renews) it."""
         self.check_frame(seq, compute_to)
         with self.lock:
-            key = (seq, self._model_version, self._loss_config)
+            key = self._table_key(seq)
             motions = self._motions.get(key, {})
             missing = sum(1 for i in range(1, compute_to + 1) if i not in motions)
         existing = self.work.find("trajectory", key)
@@ -506,14 +601,14 @@ class AppState:
 
         def step(job: WorkJob) -> bool:
             with self.lock:
-                if (seq, self._model_version, self._loss_config) != key:
+                if self._table_key(seq) != key:
                     job.reason = "the model or the loss weights changed; ask again"
                     return True
                 known = dict(self._motions.get(key, {}))
             i = first_missing(known, job.target + 1)
             if i is None:
                 return True
-            self.pair(seq, i)
+            self.analysed(self.pair(seq, i))
             job.done += 1
             return first_missing({**known, i: None}, job.target + 1) is None
 
@@ -557,6 +652,8 @@ class AppState:
         threads are stopped by :meth:`app.services.Services.close`."""
         self._closed.set()
         self.work.close()
+        self._analysis_pool.shutdown(wait=False, cancel_futures=True)
+        self._grid_pool.shutdown(wait=False, cancel_futures=True)
 
     @property
     def closed(self) -> bool:

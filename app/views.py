@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from flowcore.grid.layers import LAYER_NAMES
-from flowcore.pipeline import PairResult
+from flowcore.pipeline import PairFlow, PairResult
 from flowcore.viz import encode_png, flow_legend, flow_to_rgb, layer_to_rgb, mask_to_rgb
 
 FLOW_VIEWS: tuple[str, ...] = ("scene_flow", "motion_flow", "compensated_flow", "gt_flow")
@@ -54,6 +54,18 @@ def render_view(result: PairResult, name: str) -> np.ndarray:
     if name in MASK_VIEWS:
         return mask_to_rgb(arr)
     return layer_to_rgb(arr, name)
+
+
+# views a pair's flow alone gives (PairFlow, before the analysis): the first image of a frame
+FLOW_ONLY_VIEWS: frozenset[str] = frozenset({"scene_flow"})
+
+
+def render_flow_view(flow: PairFlow, name: str) -> np.ndarray:
+    """(H, W, 3) uint8 RGB of ``scene_flow`` or a grid layer of frame 2 from the pair's flow
+    (no analysis needed); the same pixels :func:`render_view` gives for them."""
+    if name in FLOW_ONLY_VIEWS:
+        return flow_to_rgb(flow.flow_fw)
+    return render_layer(flow.grid_2, name)
 
 
 def legend_png(name: str, *, size: int = 128) -> bytes:

@@ -93,6 +93,36 @@ class PairInputs:
     spec: GridSpec
 
 
+@dataclass(frozen=True)
+class PairFlow:
+    """The pair's grids and both flows before the analysis (:meth:`FlowPipeline.run_flow`).
+
+    x1, x2: network inputs (1, C, H, W); occ1, occ2: occupancy (1, 1, H, W); fw, bw: flows
+    (1, 2, H, W) in cells (f_{2<-1} at frame-1 cells, f_{1<-2} at frame-2 cells), torch.
+    """
+
+    frame_1: Frame
+    frame_2: Frame
+    grid_1: GridMap
+    grid_2: GridMap
+    x1: torch.Tensor
+    x2: torch.Tensor
+    occ1: torch.Tensor
+    occ2: torch.Tensor
+    fw: torch.Tensor
+    bw: torch.Tensor
+    timings_ms: dict[str, float]
+
+    @property
+    def flow_fw(self) -> np.ndarray:
+        """(2, H, W) f_{2<-1} in cells, numpy (what ``PairResult.flow_fw`` will hold)."""
+        return self.fw[0].cpu().numpy()
+
+    @property
+    def occupancy_1(self) -> np.ndarray:
+        return self.occ1[0, 0].cpu().numpy() > 0
+
+
 # A flow method: inputs -> (flow_2_from_1, flow_1_from_2), each (1, 2, H, W) in cells.
 FlowFn = Callable[[PairInputs], tuple[torch.Tensor, torch.Tensor]]
 
@@ -220,6 +250,21 @@ class FlowPipeline:
         the frames (the previous pair's ``grid_2`` is this pair's ``grid_1``); ``flow_fn``
         replaces the network (baselines, ground truth) and gets the same analysis, so every
         method is scored the same way."""
+        return self.analyse(
+            self.run_flow(frame_1, frame_2, grid_1=grid_1, grid_2=grid_2, flow_fn=flow_fn)
+        )
+
+    def run_flow(
+        self,
+        frame_1: Frame,
+        frame_2: Frame,
+        *,
+        grid_1: GridMap | None = None,
+        grid_2: GridMap | None = None,
+        flow_fn: FlowFn | None = None,
+    ) -> PairFlow:
+        """The first half of :meth:`run`: grids and both flows, no analysis (what the first
+        image of a frame needs; :meth:`analyse` adds the rest)."""
         t: dict[str, float] = {}
         t0 = time.perf_counter()
         g1 = grid_1 if grid_1 is not None else self.grids(frame_1)
@@ -234,9 +279,16 @@ class FlowPipeline:
             fw, bw = flow_fn(PairInputs(frame_1, frame_2, g1, g2, x1, x2, self.spec))
             fw, bw = fw.to(x1), bw.to(x1)
         t["inference"] = _ms(t0)
+        return PairFlow(frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, bw, t)
+
+    def analyse(self, flow: PairFlow) -> PairResult:
+        """The second half of :meth:`run`: losses, rigid fit, masks, boxes, metrics."""
         t0 = time.perf_counter()
-        result = self._analyse(frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, bw)
-        t["analysis"] = _ms(t0)
+        f = flow
+        result = self._analyse(
+            f.frame_1, f.frame_2, f.grid_1, f.grid_2, f.x1, f.x2, f.occ1, f.occ2, f.fw, f.bw
+        )
+        t = {**f.timings_ms, "analysis": _ms(t0)}
         return replace(result, timings_ms={**t, "total": round(sum(t.values()), 2)})
 
     @torch.inference_mode()

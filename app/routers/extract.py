@@ -171,7 +171,7 @@ def extract(
         modality="grid",
         flow=flow,
         cells=body.cells,
-        model_version=views.entry.key.model_version,
+        model_version=state.model_version,
         mask_url=mask_url(seq, frame, flow, body.cells, body.depth),
         **views.record,
     )

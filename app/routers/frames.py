@@ -31,7 +31,7 @@ def view_png(frame: FrameDep, view: ViewDep, state: StateDep, request: Request) 
         grid = state.pipeline().grids(state.sequence(frame.seq).frame(0))
         return Response(encode_png(render_layer(grid, view)), media_type="image/png")
     entry = state.pair(frame.seq, frame.index)
-    etag = f'"{frame.seq}-{frame.index}-{entry.key.model_version}-{hash(entry.key.loss_config) & 0xFFFFFFFF:x}-{view}"'
+    etag = f'"{frame.seq}-{frame.index}-{entry.key.weights[:16]}-{hash(entry.key.analysis) & 0xFFFFFFFF:x}-{view}"'
     headers = {"ETag": etag, "Cache-Control": "no-cache"}
     if request.headers.get("if-none-match") == etag:
         return Response(status_code=304, headers=headers)
@@ -47,7 +47,7 @@ def frame_result(frame: FrameDep, state: StateDep) -> ResultOut:
     return result_out(
         frame.seq,
         entry.result,
-        model_version=entry.key.model_version,
+        model_version=state.model_version,
         reference_T=ref,
         reference_note=note,
     )

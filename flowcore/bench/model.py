@@ -49,13 +49,34 @@ TABLE_I = {
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
 
-def run(*, repeats: int = 5) -> dict:
-    """Median forward ms per pair for id1-id5, tuned and reference, plus a finetune step.
+SECTIONS = ("configs", "runtimes")
 
-    Returns a JSON-ready dict; all times are medians of ``repeats`` timed calls after warm-up.
+
+def run(*, repeats: int = 5, only: str | None = None) -> dict:
+    """Median forward ms per pair for id1-id5, tuned and reference, plus a finetune step,
+    and the runtime table of the shipped network (:mod:`flowcore.bench.runtimes`).
+
+    ``only``: "configs" (the Table I networks, widths, correlations, finetune step) or
+    "runtimes"; None runs both. Returns a JSON-ready dict; all times are medians of
+    ``repeats`` timed calls after warm-up.
     """
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
+    if only is not None and only not in SECTIONS:
+        raise ValueError(f"only must be one of {', '.join(SECTIONS)}, got {only!r}")
+    out: dict = {}
+    if only in (None, "configs"):
+        out.update(_run_configs(repeats))
+    if only in (None, "runtimes"):
+        from flowcore.bench.runtimes import time_runtimes
+
+        out["runtimes"] = time_runtimes(repeats=repeats)
+        tiles = out["runtimes"]["workloads"]["tiles"]
+        out["runtime_default"] = tiles["fastest_by_min"]
+    return out
+
+
+def _run_configs(repeats: int) -> dict:
     torch.manual_seed(0)
     gflops_before = _matmul_gflops()
     g1, g2 = _grids(1, GRID_SIZE, IN_CHANNELS)

@@ -41,6 +41,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--clients", type=int, default=None, help="load: viser websocket clients (default 8)"
     )
     p.add_argument("--requests", type=int, default=None, help="load: REST requests (default 200)")
+    p.add_argument(
+        "--only",
+        choices=("configs", "runtimes"),
+        default=None,
+        help="model: only the Table I networks (configs) or only the runtime table",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     g = p.add_argument_group("extract")
     g.add_argument("--seq", default=None, help="extract: sequence id (twin NN when no --data)")
@@ -88,6 +94,10 @@ def run(args: argparse.Namespace) -> int:
         raise FlowvizError(f"--clients and --requests apply to bench load only, not {args.name}")
     else:
         kwargs = {} if args.repeats is None else {"repeats": args.repeats}
+    if args.only is not None:
+        if args.name != "model":
+            raise FlowvizError(f"--only applies to bench model only, not {args.name}")
+        kwargs["only"] = args.only
     from flowcore.bench.env import with_environment
 
     result = with_environment(mod.run(**kwargs))

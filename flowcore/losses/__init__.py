@@ -7,7 +7,13 @@ Pure torch functions that follow the device of their inputs. Flow is (B, 2, H, W
 from flowcore.losses.config import UNFLOW_PYRAMID_WEIGHTS, LossConfig
 from flowcore.losses.egomotion import estimate_motion
 from flowcore.losses.masks import motion_mask, motion_residual, spatial_mask
-from flowcore.losses.objective import LossResult, analyse_pair, compute_losses, upsample_flow
+from flowcore.losses.objective import (
+    LossResult,
+    analyse_pair,
+    compute_losses,
+    reweight_losses,
+    upsample_flow,
+)
 from flowcore.losses.occlusion import occlusion_mask
 from flowcore.losses.rigid import (
     centres_xy,
@@ -32,6 +38,7 @@ __all__ = [
     "UNFLOW_PYRAMID_WEIGHTS",
     "LossConfig",
     "LossResult",
+    "reweight_losses",
     "analyse_pair",
     "backward_warp",
     "border_mask",

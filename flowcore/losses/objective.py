@@ -348,3 +348,31 @@ def analyse_pair(
         config=replace(config, pyramid_weights=(1.0,)),
         spec=spec,
     )
+
+
+def reweight_losses(losses: dict[str, float], config: LossConfig) -> dict[str, float]:
+    """``PairResult.losses`` (the terms of :func:`compute_losses` as floats, plus
+    ``total``) re-weighted for ``config``'s weights, without recomputing anything.
+
+    Only the weighted entries (``<term>_weighted``, ``mask_reg_weighted``, ``total``)
+    depend on the weights ``w_*``; the unweighted terms and every map do not (the weights
+    only switch gradients on and off), so a slider move costs this sum, not a pair. Raises
+    KeyError when ``losses`` lacks a term.
+    """
+    enabled = {
+        "data": config.w_data,
+        "motion": config.w_motion if config.use_motion else 0.0,
+        "spatial": config.w_spatial if config.use_spatial else 0.0,
+    }
+    out = dict(losses)
+    total = mask_reg_weighted = 0.0
+    for k in TERMS:
+        w = enabled[k]
+        weighted = w * losses[k] if w > 0 else 0.0
+        reg_weighted = w * config.w_mask_reg * losses[f"mask_reg_{k}"] if w > 0 else 0.0
+        out[f"{k}_weighted"] = weighted
+        total += weighted + reg_weighted
+        mask_reg_weighted += reg_weighted
+    out["mask_reg_weighted"] = mask_reg_weighted
+    out["total"] = total
+    return out

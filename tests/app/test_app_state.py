@@ -52,13 +52,13 @@ def test_pair_is_computed_once_then_cached(state):
 
 def test_concurrent_requests_for_one_pair_compute_it_once(state, monkeypatch):
     calls = []
-    original = type(state.pipeline()).run
+    original = type(state.pipeline()).run_flow  # the network's half of the pipeline
 
     def counting_run(self, f1, f2, **kwargs):
         calls.append((f1.index, f2.index))
         return original(self, f1, f2, **kwargs)
 
-    monkeypatch.setattr(type(state.pipeline()), "run", counting_run)
+    monkeypatch.setattr(type(state.pipeline()), "run_flow", counting_run)
     out = []
     threads = [threading.Thread(target=lambda: out.append(state.pair("09", 3))) for _ in range(4)]
     for t in threads:

@@ -322,3 +322,33 @@ def test_inference_mode_first_then_training_works():
         g, g, fw, bw, occupancy_1=occ, occupancy_2=occ, config=cfg, spec=spec
     ).total.backward()
     assert torch.isfinite(fw[0].grad).all()
+
+
+@pytest.mark.parametrize(
+    "weights",
+    [
+        {"w_data": 2.0, "w_motion": 0.1, "w_spatial": 0.0, "w_mask_reg": 0.5},
+        {"w_data": 0.0, "w_motion": 0.0, "w_spatial": 0.0},
+        {"w_motion": 1.0, "use_spatial": False},
+    ],
+)
+def test_reweight_losses_equals_recomputing_with_the_new_weights(weights):
+    """The app's sliders: the losses of one pair under other weights, from the numbers
+    already computed, are the ones a fresh analysis gives."""
+    from flowcore.losses import reweight_losses
+
+    g1, g2, f_fw, f_bw, _, _ = _static_pair()
+    f_fw = f_fw + 0.3 * torch.rand_like(f_fw)  # not the exact flow: every term non-zero
+
+    def losses(cfg):
+        res = analyse_pair(
+            g1, g2, f_fw, f_bw, occupancy_1=_ones(), occupancy_2=_ones(), config=cfg, spec=SPEC
+        )
+        return {k: float(v) for k, v in res.terms.items()} | {"total": float(res.total)}
+
+    before = losses(LossConfig())
+    cfg = replace(LossConfig(), **weights)
+    got, want = reweight_losses(before, cfg), losses(cfg)
+    assert got.keys() == want.keys()
+    for k in want:
+        assert got[k] == pytest.approx(want[k], rel=1e-9, abs=1e-12), k

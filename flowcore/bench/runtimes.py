@@ -1,0 +1,250 @@
+"""``flowviz bench model``'s runtime table: the shipped network on the app's workload, each
+CPU runtime side by side in one process, against PyTorch eager fp32.
+
+Workloads (both directions of one 400 x 400 pair, as ``FlowPipeline.infer`` runs them):
+``tiles``: the 3 x 3 tiles of 160 cells of the shipped checkpoint (9 tile pairs);
+``one_pass``: the whole grid in one pass (1 pair, padded to 416 inside). Inputs are twin
+grids (sequence 08, the validation sequence) where the twin is there, else sparse random
+grids; the result says which.
+
+Variants (each where it can run here; a skipped one says why):
+
+- ``eager_fp32_reference``: the previous shipped path, ``model(cat(a, b), cat(b, a))``
+  (the encoder runs on each grid twice), PyTorch eager fp32: the reference of the ratios
+  and of the flow differences;
+- ``pytorch_fp32``: ``forward_pair`` (each grid through the encoder once), eager fp32;
+- ``pytorch_bf16``: the same under bf16 autocast (only where the CPU has bf16 units);
+- ``torch_compile_fp32``: ``torch.compile`` (inductor) of ``forward_pair``, with its
+  compile time;
+- ``onnxruntime_fp32``, ``openvino_fp32``, ``openvino_bf16`` (bf16 units only): the
+  exported graph (flowcore.model.runtime), with its build time;
+- ``openvino_int8``: post-training quantisation by NNCF of the OpenVINO graph, calibrated
+  on twin 08 grids (where nncf is installed).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from flowcore.model.precision import cpu_has_fast_bf16
+from flowcore.model.runtime import (
+    GraphRunner,
+    RuntimeUnavailable,
+    TorchRunner,
+    flow_difference,
+    runtime_available,
+    runtime_version,
+)
+from flowcore.model.tiling import split_tiles
+
+CALIBRATION_SEQUENCE = "08"
+
+
+def _log(msg: str) -> None:
+    print(f"bench model: {msg}", file=sys.stderr)
+
+
+def _network() -> tuple[torch.nn.Module, object, dict]:
+    from flowcore.errors import FlowvizError
+    from flowcore.pipeline import FlowPipeline
+
+    try:
+        p = FlowPipeline.from_checkpoint()
+        return p.model, p, {"checkpoint": str(p.checkpoint_path), "untrained": False}
+    except FlowvizError as exc:
+        from flowcore.model import ModelConfig
+
+        p = FlowPipeline.untrained(ModelConfig(width_mult=0.5, reduced_field=True), tile_cells=160)
+        return p.model, p, {"checkpoint": None, "untrained": True, "note": str(exc)}
+
+
+def _twin_pairs(pipeline, n: int, start: int = 0) -> tuple[list, str]:
+    """n consecutive twin 08 pairs as network inputs ((1, C, H, W) each), or random grids."""
+    try:
+        from flowcore.sources import open_sequence
+
+        seq = open_sequence(CALIBRATION_SEQUENCE, None)
+        grids = [pipeline.tensors(pipeline.grids(seq.frame(start + i)))[0] for i in range(n + 1)]
+        return [(grids[i], grids[i + 1]) for i in range(n)], f"twin {CALIBRATION_SEQUENCE}"
+    except Exception as exc:  # no twin here: random grids (said in the result)
+        from flowcore.model.runtime import check_input
+
+        size = pipeline.spec.size
+        shape = (1, pipeline.model_config.in_channels, size, size)
+        return [check_input(shape, seed=i) for i in range(n)], f"random grids ({exc})"
+
+
+def _interleaved(variants: dict[str, Callable[[], object]], repeats: int) -> dict[str, dict]:
+    times: dict[str, list[float]] = {k: [] for k in variants}
+    for _ in range(repeats):
+        for k, fn in variants.items():
+            t0 = time.perf_counter()
+            fn()
+            times[k].append(1e3 * (time.perf_counter() - t0))
+    return {
+        k: {"median_ms": round(float(np.median(v)), 2), "min_ms": round(min(v), 2)}
+        for k, v in times.items()
+    }
+
+
+def _int8_runner(model, config, shape, calib: list[tuple[torch.Tensor, torch.Tensor]]):
+    """An OpenVINO int8 graph for ``shape`` by NNCF post-training quantisation."""
+    import nncf
+    import openvino as ov
+
+    from flowcore.model.runtime import _export_example, exportable_copy
+
+    core = ov.Core()
+    with torch.no_grad():
+        om = ov.convert_model(exportable_copy(model, config), example_input=_export_example(shape))
+    data = nncf.Dataset([(a.numpy(), b.numpy()) for a, b in calib])
+    q = nncf.quantize(om, data, subset_size=len(calib), preset=nncf.QuantizationPreset.MIXED)
+    compiled = core.compile_model(
+        q,
+        "CPU",
+        {
+            "INFERENCE_PRECISION_HINT": "f32",
+            "INFERENCE_NUM_THREADS": torch.get_num_threads(),
+            "PERFORMANCE_HINT": "LATENCY",
+        },
+    )
+    req = compiled.create_infer_request()
+
+    def run(a: torch.Tensor, b: torch.Tensor):
+        out = req.infer([a.numpy(), b.numpy()])
+        return torch.from_numpy(np.array(out[0])), torch.from_numpy(np.array(out[1]))
+
+    return run
+
+
+def time_runtimes(*, repeats: int = 5, calibration_pairs: int = 8) -> dict:
+    """The runtime table (module docstring) as a JSON-ready dict."""
+    model, pipeline, origin = _network()
+    config = pipeline.model_config
+    tile = pipeline.tile_cells or 160
+    pairs, source = _twin_pairs(pipeline, 1 + calibration_pairs)
+    x1, x2 = pairs[0]
+    ov = pipeline.tile_overlap_cells
+    workloads = {
+        "tiles": (split_tiles(x1, tile, ov), split_tiles(x2, tile, ov)),
+        "one_pass": (x1, x2),
+    }
+    out: dict = {
+        **origin,
+        "model": {k: getattr(config, k) for k in config.__dataclass_fields__},
+        "inputs": source,
+        "tile_cells": tile,
+        "repeats": repeats,
+        "threads": torch.get_num_threads(),
+        "cpu_fast_bf16": cpu_has_fast_bf16(),
+        "reference": "eager_fp32_reference",
+        "workloads": {},
+    }
+    for wname, (a, b) in workloads.items():
+        _log(f"runtimes on {wname} {tuple(a.shape)}")
+        out["workloads"][wname] = _time_workload(
+            model, config, a, b, repeats, pairs[1:], tile if wname == "tiles" else None, pipeline
+        )
+    return out
+
+
+def _time_workload(model, config, a, b, repeats, calib_pairs, tile, pipeline) -> dict:
+    n = a.shape[0]
+    fns: dict[str, Callable[[], tuple]] = {}
+    skipped: dict[str, str] = {}
+    build_s: dict[str, float] = {}
+
+    def eager_reference():
+        with torch.inference_mode():
+            flows = model(torch.cat([a, b]), torch.cat([b, a]))
+        return flows[0][:n], flows[0][n:]
+
+    fns["eager_fp32_reference"] = eager_reference
+    fns["pytorch_fp32"] = lambda: TorchRunner(model, "fp32")(a, b)
+    if cpu_has_fast_bf16():
+        fns["pytorch_bf16"] = lambda: TorchRunner(model, "bf16")(a, b)
+    else:
+        skipped["pytorch_bf16"] = "no bf16 units at this CPU capability"
+    try:
+        t0 = time.perf_counter()
+        compiled = torch.compile(model.forward_pair)
+        with torch.inference_mode():
+            compiled(a, b)
+
+        def run_compiled():
+            with torch.inference_mode():
+                fw, bw = compiled(a, b)
+            return fw[0], bw[0]
+
+        run_compiled()
+        build_s["torch_compile_fp32"] = round(time.perf_counter() - t0, 1)
+        fns["torch_compile_fp32"] = run_compiled
+    except Exception as exc:  # inductor needs a C++ compiler; say why it is absent
+        skipped["torch_compile_fp32"] = f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
+    graphs = [("onnxruntime", "fp32"), ("openvino", "fp32")]
+    if cpu_has_fast_bf16():
+        graphs.append(("openvino", "bf16"))
+    else:
+        skipped["openvino_bf16"] = "no bf16 units at this CPU capability"
+    for runtime, precision in graphs:
+        name = f"{runtime}_{precision}"
+        if not runtime_available(runtime):
+            skipped[name] = f"{runtime} is not installed"
+            continue
+        try:
+            t0 = time.perf_counter()
+            runner = GraphRunner(model, config, runtime, precision, check=False)
+            runner(a, b)
+            build_s[name] = round(time.perf_counter() - t0, 1)
+            fns[name] = lambda r=runner: r(a, b)
+        except RuntimeUnavailable as exc:
+            skipped[name] = str(exc)
+    if runtime_available("openvino"):
+        try:
+            import nncf  # noqa: F401
+
+            t0 = time.perf_counter()
+            calib = []
+            for c1, c2 in calib_pairs:
+                if tile is not None:
+                    c1, c2 = (split_tiles(t, tile, pipeline.tile_overlap_cells) for t in (c1, c2))
+                calib.append((c1, c2))
+            run8 = _int8_runner(model, config, tuple(a.shape), calib)
+            run8(a, b)
+            build_s["openvino_int8"] = round(time.perf_counter() - t0, 1)
+            fns["openvino_int8"] = lambda: run8(a, b)
+        except ImportError:
+            skipped["openvino_int8"] = "nncf is not installed"
+        except Exception as exc:
+            skipped["openvino_int8"] = f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
+    ref = eager_reference()
+    diffs = {k: flow_difference(fn(), ref) for k, fn in fns.items()}
+    times = _interleaved(fns, repeats)
+    ref_ms = times["eager_fp32_reference"]["median_ms"]
+    ref_min = times["eager_fp32_reference"]["min_ms"]
+    rows = {}
+    for k in fns:
+        rows[k] = {
+            **times[k],
+            "ratio_reference_over_this_median": round(ref_ms / times[k]["median_ms"], 2),
+            "ratio_reference_over_this_min": round(ref_min / times[k]["min_ms"], 2),
+            "flow_max_abs_diff_cells": round(diffs[k]["max_abs_cells"], 6),
+            "flow_mean_abs_diff_cells": round(diffs[k]["mean_abs_cells"], 7),
+            "build_s": build_s.get(k),
+        }
+    versions = {}
+    for r in ("openvino", "onnxruntime"):
+        if runtime_available(r):
+            versions[r] = runtime_version(r)
+    return {
+        "input_shape": list(a.shape),
+        "rows": rows,
+        "skipped": skipped,
+        "runtime_versions": versions,
+        "fastest_by_min": min(rows, key=lambda k: rows[k]["min_ms"]),
+    }
