@@ -183,7 +183,7 @@ class Viewer:
             except NoPair:
                 entry = None
             result = None if entry is None else entry.result
-            version = state.model_version if entry is None else entry.key.model_version
+            version = state.model_version
             levels = self._extraction(cur.seq, cur.frame, entry, options)
             if levels is None:
                 scan = self._scan(cur.seq, cur.frame, entry, options.point_colour)

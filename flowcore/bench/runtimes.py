@@ -24,6 +24,7 @@ Variants (each where it can run here; a skipped one says why):
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from collections.abc import Callable
@@ -43,6 +44,10 @@ from flowcore.model.runtime import (
 from flowcore.model.tiling import split_tiles
 
 CALIBRATION_SEQUENCE = "08"
+
+
+class _Skip(Exception):
+    """A variant not run on this workload (the reason is its message)."""
 
 
 def _log(msg: str) -> None:
@@ -103,7 +108,9 @@ def _int8_runner(model, config, shape, calib: list[tuple[torch.Tensor, torch.Ten
     with torch.no_grad():
         om = ov.convert_model(exportable_copy(model, config), example_input=_export_example(shape))
     data = nncf.Dataset([(a.numpy(), b.numpy()) for a, b in calib])
-    q = nncf.quantize(om, data, subset_size=len(calib), preset=nncf.QuantizationPreset.MIXED)
+    # NNCF draws progress bars on stdout, where --json promises one JSON object
+    with contextlib.redirect_stdout(sys.stderr):
+        q = nncf.quantize(om, data, subset_size=len(calib), preset=nncf.QuantizationPreset.MIXED)
     compiled = core.compile_model(
         q,
         "CPU",
@@ -171,6 +178,8 @@ def _time_workload(model, config, a, b, repeats, calib_pairs, tile, pipeline) ->
     else:
         skipped["pytorch_bf16"] = "no bf16 units at this CPU capability"
     try:
+        if tile is None:  # inductor took 5-9 min to compile the one-pass shape here
+            raise _Skip("compiled on the tiles workload only (minutes of compilation per shape)")
         t0 = time.perf_counter()
         compiled = torch.compile(model.forward_pair)
         with torch.inference_mode():
@@ -184,6 +193,8 @@ def _time_workload(model, config, a, b, repeats, calib_pairs, tile, pipeline) ->
         run_compiled()
         build_s["torch_compile_fp32"] = round(time.perf_counter() - t0, 1)
         fns["torch_compile_fp32"] = run_compiled
+    except _Skip as exc:
+        skipped["torch_compile_fp32"] = str(exc)
     except Exception as exc:  # inductor needs a C++ compiler; say why it is absent
         skipped["torch_compile_fp32"] = f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
     graphs = [("onnxruntime", "fp32"), ("openvino", "fp32")]

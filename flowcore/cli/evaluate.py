@@ -83,6 +83,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "model_reference) and report the rows' relative differences and the flow difference "
         "(reference_agreement)",
     )
+    p.add_argument(
+        "--reference-tile-cells",
+        type=int,
+        default=None,
+        help="with --reference-runtime: the reference's tiles (0: one pass; default: the same "
+        "as the model's), e.g. to set one pass and tiles side by side in one run",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
@@ -184,10 +191,18 @@ def _run_grid(args: argparse.Namespace, seq, frames: range) -> int:
     if args.reference_runtime is not None:
         from dataclasses import replace
 
+        ref_tiles = pipeline.tile_cells
+        if args.reference_tile_cells is not None:
+            if args.reference_tile_cells < 0 or 0 < args.reference_tile_cells < 32:
+                raise FlowvizError(
+                    f"--reference-tile-cells {args.reference_tile_cells}: need 0 or >= 32"
+                )
+            ref_tiles = args.reference_tile_cells or None
         reference = replace(
             pipeline,
             runtime=args.reference_runtime,
             bf16_autocast=False,
+            tile_cells=ref_tiles,
             runners=type(pipeline.runners)(),
         )
     out = evaluate(

@@ -120,6 +120,7 @@ def evaluate(
             by_name["model"], by_name["model_reference"], flow_diff
         )
         out["reference_agreement"]["reference_runtime"] = reference.runtime_info()
+        out["reference_agreement"]["reference_tile_cells"] = reference.tile_cells
     return out
 
 
