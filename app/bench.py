@@ -1,12 +1,20 @@
 """``flowviz bench app --json``: how long switching frames takes on the server.
 
 For the shipped checkpoint on twin 09 (untrained weights, flagged, where no checkpoint is
-shipped): the median time from "set the current frame" to "the pair result is ready and the
-3D viewer's scene and panel are redrawn" for frames never computed before (inference
-included) and for cached ones, against the targets of the app issue (300 ms and 30 ms on
-this CPU), with where the time goes (the pipeline's own stage timings: grid, inference,
-analysis; loading the two scans; the viewer's redraw), and what the page's PNGs cost the
-first time they are asked for (they are cached with the result after that).
+shipped), medians over frames never computed before and over cached ones, against the
+targets of issue 19 (150 ms uncached, 20 ms cached, a 2-core AVX2 CPU in fp32):
+
+- ``switch_uncached_first_image_ms``: set the frame -> the pair's flow -> its scene-flow
+  PNG (what the page shows first; the analysis is not waited for);
+- ``switch_uncached_ms``: the same -> the analysis (losses, masks, fit, boxes) -> the 3D
+  viewer's scene and panel redrawn;
+- ``switch_cached_ms``: the same for a cached frame;
+
+with where the time goes (the pipeline's stage timings: grid, inference, analysis; frame
+loading; PNG; the viewer's redraw), the network runtime and precision that served, the
+flow of the same pairs on PyTorch eager fp32 (the previous shipped call) beside it with
+the ratio, what the page's PNGs cost the first time, and playback: frames shown per second
+at 5 and 10 fps requested.
 """
 
 from __future__ import annotations
@@ -21,8 +29,8 @@ from app.bootstrap import build_services
 from app.config import ServeConfig
 from app.views import available_views
 
-TARGET_UNCACHED_MS = 300.0
-TARGET_CACHED_MS = 30.0
+TARGET_UNCACHED_MS = 150.0  # issue 19, 2-core AVX2 CPU, fp32
+TARGET_CACHED_MS = 20.0
 
 
 def _free_port() -> int:
@@ -35,10 +43,12 @@ def _median(xs: list[float]) -> float:
     return round(statistics.median(xs), 2) if xs else float("nan")
 
 
-def run(*, repeats: int = 7, seq: str = "09", with_viewer: bool = True) -> dict:
+def run(
+    *, repeats: int = 7, seq: str = "09", with_viewer: bool = True, playback_s: float = 6.0
+) -> dict:
     t0 = time.perf_counter()
     print(f"bench app: opening twin {seq} and the model ...", file=sys.stderr)
-    services = build_services(ServeConfig(seq=seq, prefetch_ahead=0))
+    services = build_services(ServeConfig(seq=seq, prefetch_ahead=3))
     state = services.state
     setup_s = time.perf_counter() - t0
     n = len(state.sequence(seq))
@@ -59,20 +69,32 @@ def run(*, repeats: int = 7, seq: str = "09", with_viewer: bool = True) -> dict:
                 server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
             viewer = Viewer(services, server, start_thread=False)
         state.set_current(frame=warm)
-        state.pair(seq, warm)  # warm-up: first-call allocations, thread pools
+        state.analysed(state.pair(seq, warm))  # warm-up: first-call allocations, thread pools
+        state.view_png(seq, warm, "scene_flow")
         if viewer is not None:
             viewer.redraw()
 
-        def switch(i: int) -> tuple[float, float, dict]:
-            """(total ms, state-only ms, stage timings): what moving the frame costs the server."""
+        def switch(i: int) -> dict:
+            """What moving the frame costs the server, ms: to the page's first image (the
+            flow and its scene-flow PNG), to the analysis, to the viewer's redraw."""
             t = time.perf_counter()
             state.set_current(frame=i)
             entry = state.pair(seq, i)
-            t_state = time.perf_counter()
+            t_flow = time.perf_counter()
+            state.view_png(seq, i, "scene_flow")
+            t_image = time.perf_counter()
+            result = state.analysed(entry)
+            t_analysis = time.perf_counter()
             if viewer is not None:
                 viewer.redraw()
             t_end = time.perf_counter()
-            return 1000.0 * (t_end - t), 1000.0 * (t_state - t), entry.result.timings_ms
+            return {
+                "flow": 1000.0 * (t_flow - t),
+                "first_image": 1000.0 * (t_image - t),
+                "analysed": 1000.0 * (t_analysis - t),
+                "total": 1000.0 * (t_end - t),
+                "stages": result.timings_ms,
+            }
 
         first = [switch(i) for i in timed]
         again = [switch(i) for _ in range(3) for i in timed]
@@ -83,17 +105,22 @@ def run(*, repeats: int = 7, seq: str = "09", with_viewer: bool = True) -> dict:
             for v in available_views(entry.result):
                 state.view_png(seq, i, v)
             pngs.append(1000.0 * (time.perf_counter() - t))
+        reference = _reference_flow_ms(state, seq, timed)
+        playback = _playback(state, seq, n, duration_s=playback_s) if playback_s > 0 else None
         info = state.model_info()
-        stages = [s for _, _, s in first]
+        stages = [s["stages"] for s in first]
         profile = {
             k: _median([s[k] for s in stages if k in s])
             for k in ("grid", "inference", "analysis", "total")
         }
-        uncached_ms, cached_ms = (
-            _median([a for a, _, _ in first]),
-            _median([a for a, _, _ in again]),
-        )
-        uncached_state = _median([b for _, b, _ in first])
+        med = {
+            k: _median([s[k] for s in first]) for k in ("flow", "first_image", "analysed", "total")
+        }
+        cached = {
+            k: _median([s[k] for s in again]) for k in ("flow", "first_image", "analysed", "total")
+        }
+        uncached_ms, cached_ms = med["total"], cached["total"]
+        pipeline = state.pipeline()
         return {
             "bench": "app",
             "sequence": seq,
@@ -102,30 +129,45 @@ def run(*, repeats: int = 7, seq: str = "09", with_viewer: bool = True) -> dict:
             "checkpoint": info.checkpoint_path,
             "untrained": info.untrained,
             "model_parameters": info.parameters,
-            "grid_cells": state.pipeline().spec.size,
-            "tile_cells": state.pipeline().tile_cells,
-            "bf16_autocast": state.pipeline().bf16_autocast,
-            "bf16": state.pipeline().bf16_autocast,
+            "grid_cells": pipeline.spec.size,
+            "tile_cells": pipeline.tile_cells,
+            "runtime": info.runtime,
+            "precision": info.precision,
+            "runtime_fallback": info.runtime_fallback,
+            "bf16_autocast": pipeline.bf16_autocast,
+            "bf16": info.precision == "bf16",
             "includes_viewer_redraw": viewer is not None,
+            # the page's first image: set the frame, the pair's flow, its scene-flow PNG
+            # (the analysis is not waited for)
+            "switch_uncached_first_image_ms": med["first_image"],
+            # everything: + the analysis (losses, masks, fit) + the 3D viewer's redraw
             "switch_uncached_ms": uncached_ms,
             "switch_cached_ms": cached_ms,
             "reference": {
-                "name": "app issue targets",
+                "name": "issue 19 targets",
                 "uncached_ms": TARGET_UNCACHED_MS,
                 "cached_ms": TARGET_CACHED_MS,
             },
+            "ratio_uncached_first_image": round(med["first_image"] / TARGET_UNCACHED_MS, 3),
             "ratio_uncached": round(uncached_ms / TARGET_UNCACHED_MS, 3),
             "ratio_cached": round(cached_ms / TARGET_CACHED_MS, 3),
+            "reference_runtime_flow": reference,
             "profile_uncached_ms": {
                 **profile,
-                "frame_load_and_bookkeeping": round(uncached_state - profile["total"], 2),
-                "viewer_redraw": round(uncached_ms - uncached_state, 2),
+                "frame_load_and_bookkeeping": round(
+                    med["flow"] - profile["grid"] - profile["inference"], 2
+                ),
+                "scene_flow_png": round(med["first_image"] - med["flow"], 2),
+                "analysis_wait": round(med["analysed"] - med["first_image"], 2),
+                "viewer_redraw": round(med["total"] - med["analysed"], 2),
             },
             "profile_cached_ms": {
-                "state_lookup": _median([b for _, b, _ in again]),
-                "viewer_redraw": round(cached_ms - _median([b for _, b, _ in again]), 2),
+                "state_lookup": cached["flow"],
+                "scene_flow_png": round(cached["first_image"] - cached["flow"], 2),
+                "viewer_redraw": round(cached["total"] - cached["analysed"], 2),
             },
             "page_all_view_pngs_first_render_ms": _median(pngs),
+            "playback": playback,
             "setup_s": round(setup_s, 2),
         }
     finally:
@@ -135,3 +177,77 @@ def run(*, repeats: int = 7, seq: str = "09", with_viewer: bool = True) -> dict:
             with contextlib.redirect_stdout(sys.stderr):  # its "Server stopped" line too
                 server.stop()
         services.close()
+
+
+def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
+    """The flow of the same pairs (grids made beforehand) on the served runtime and on
+    PyTorch eager fp32 with the previous shipped call (both directions as a batch of two
+    through the encoder), interleaved: the ratio of the runtime choice alone."""
+    import torch
+
+    from flowcore.losses import upsample_flow
+    from flowcore.model.tiling import tiled_flow
+
+    pipeline = state.pipeline()
+    model = pipeline.model
+    pairs = []
+    for i in frames:
+        g1 = pipeline.grids(state.frame(seq, i - 1))
+        g2 = pipeline.grids(state.frame(seq, i))
+        pairs.append((pipeline.tensors(g1)[0], pipeline.tensors(g2)[0]))
+
+    def previous(a, b):
+        def flow_fn(x, y):
+            with torch.inference_mode():
+                return upsample_flow(model(x, y)[0].float(), x.shape[-2:])
+
+        if pipeline.tile_cells is None:
+            f = flow_fn(torch.cat([a, b]), torch.cat([b, a]))
+            return f[:1], f[1:]
+        return tiled_flow(
+            flow_fn, a, b, tile=pipeline.tile_cells, overlap=pipeline.tile_overlap_cells
+        )
+
+    served, ref = [], []
+    for a, b in pairs:
+        t = time.perf_counter()
+        pipeline.infer(a, b)
+        served.append(1000.0 * (time.perf_counter() - t))
+        t = time.perf_counter()
+        previous(a, b)
+        ref.append(1000.0 * (time.perf_counter() - t))
+    return {
+        "name": "PyTorch eager fp32, model(cat(a, b), cat(b, a)) on the same tiles",
+        "served_ms": _median(served),
+        "reference_ms": _median(ref),
+        "ratio_reference_over_served": round(_median(ref) / _median(served), 2),
+    }
+
+
+def _playback(state, seq: str, n: int, *, duration_s: float) -> dict:
+    """Press Play at 5 and at 10 fps from a frame not computed yet; the frames shown per
+    second (the player shows a frame only once its pair is computed; the 3D viewer's
+    redraw, in its own thread in the app, is not part of this)."""
+    out = {}
+    start = 1 + n // 3
+    for fps in (5.0, 10.0):
+        shown: list[float] = []
+
+        def on_event(event, shown=shown) -> None:
+            if event.kind == "current" and event.current.playing:
+                shown.append(time.perf_counter())
+
+        unsubscribe = state.subscribe(on_event)
+        state.set_current(frame=start, playing=True, fps=fps)
+        time.sleep(duration_s)
+        state.set_current(playing=False)
+        unsubscribe()
+        frames = max(len(shown) - 1, 0)  # the first event is the Play itself
+        out[f"fps_{fps:g}"] = {
+            "requested_fps": fps,
+            "reached_fps": round(frames / duration_s, 2),
+            "frames_shown": frames,
+            "seconds": duration_s,
+        }
+        start = min(n - 1, start + frames + 10 * int(fps))  # again from frames not computed
+    return out

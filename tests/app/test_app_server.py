@@ -219,11 +219,15 @@ def test_bench_reports_switch_times_and_a_profile(monkeypatch):
     import app.bench as bench
 
     monkeypatch.setattr(bench, "build_services", lambda config: make_services(prefetch_ahead=0))
-    out = bench.run(repeats=3)
+    out = bench.run(repeats=3, playback_s=0.5)
     assert out["switch_uncached_ms"] > out["switch_cached_ms"] > 0
-    assert set(out["profile_uncached_ms"]) >= {"grid", "inference", "analysis"}
+    assert out["switch_uncached_ms"] >= out["switch_uncached_first_image_ms"] > 0
+    assert set(out["profile_uncached_ms"]) >= {"grid", "inference", "analysis", "viewer_redraw"}
     assert out["repeats"] == 3 and out["untrained"] is True
-    assert out["reference"]["uncached_ms"] == 300.0
+    assert out["reference"]["uncached_ms"] == 150.0
+    assert out["runtime"] == "pytorch-eager" and out["precision"] in ("fp32", "bf16")
+    assert out["reference_runtime_flow"]["reference_ms"] > 0
+    assert set(out["playback"]) == {"fps_5", "fps_10"}
 
 
 SERVE_SCRIPT = r"""
