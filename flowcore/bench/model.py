@@ -49,15 +49,16 @@ TABLE_I = {
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
 
-SECTIONS = ("configs", "runtimes")
+SECTIONS = ("configs", "runtimes", "runtimes-no-compile")
 
 
 def run(*, repeats: int = 5, only: str | None = None) -> dict:
     """Median forward ms per pair for id1-id5, tuned and reference, plus a finetune step,
     and the runtime table of the shipped network (:mod:`flowcore.bench.runtimes`).
 
-    ``only``: "configs" (the Table I networks, widths, correlations, finetune step) or
-    "runtimes"; None runs both. Returns a JSON-ready dict; all times are medians of
+    ``only``: "configs" (the Table I networks, widths, correlations, finetune step),
+    "runtimes", or "runtimes-no-compile" (without ``torch.compile``, whose compilation
+    takes minutes); None runs configs and runtimes. Returns a JSON-ready dict; all times are medians of
     ``repeats`` timed calls after warm-up.
     """
     if repeats < 1:
@@ -67,10 +68,12 @@ def run(*, repeats: int = 5, only: str | None = None) -> dict:
     out: dict = {}
     if only in (None, "configs"):
         out.update(_run_configs(repeats))
-    if only in (None, "runtimes"):
+    if only in (None, "runtimes", "runtimes-no-compile"):
         from flowcore.bench.runtimes import time_runtimes
 
-        out["runtimes"] = time_runtimes(repeats=repeats)
+        out["runtimes"] = time_runtimes(repeats=repeats, compile=only != "runtimes-no-compile")
+        out["runtime"] = "per row: runtimes.workloads.*.rows (configs: pytorch-eager)"
+        out["precision"] = "per row (fp32 unless the row says bf16 / int8)"
         tiles = out["runtimes"]["workloads"]["tiles"]
         out["runtime_default"] = tiles["fastest_by_min"]
     return out

@@ -129,7 +129,7 @@ def _int8_runner(model, config, shape, calib: list[tuple[torch.Tensor, torch.Ten
     return run
 
 
-def time_runtimes(*, repeats: int = 5, calibration_pairs: int = 8) -> dict:
+def time_runtimes(*, repeats: int = 5, calibration_pairs: int = 8, compile: bool = True) -> dict:
     """The runtime table (module docstring) as a JSON-ready dict."""
     model, pipeline, origin = _network()
     config = pipeline.model_config
@@ -155,12 +155,22 @@ def time_runtimes(*, repeats: int = 5, calibration_pairs: int = 8) -> dict:
     for wname, (a, b) in workloads.items():
         _log(f"runtimes on {wname} {tuple(a.shape)}")
         out["workloads"][wname] = _time_workload(
-            model, config, a, b, repeats, pairs[1:], tile if wname == "tiles" else None, pipeline
+            model,
+            config,
+            a,
+            b,
+            repeats,
+            pairs[1:],
+            tile if wname == "tiles" else None,
+            pipeline,
+            compile=compile,
         )
     return out
 
 
-def _time_workload(model, config, a, b, repeats, calib_pairs, tile, pipeline) -> dict:
+def _time_workload(
+    model, config, a, b, repeats, calib_pairs, tile, pipeline, *, compile: bool = True
+) -> dict:
     n = a.shape[0]
     fns: dict[str, Callable[[], tuple]] = {}
     skipped: dict[str, str] = {}
@@ -178,6 +188,8 @@ def _time_workload(model, config, a, b, repeats, calib_pairs, tile, pipeline) ->
     else:
         skipped["pytorch_bf16"] = "no bf16 units at this CPU capability"
     try:
+        if not compile:
+            raise _Skip("not asked for (bench model --only runtimes-no-compile)")
         if tile is None:  # inductor took 5-9 min to compile the one-pass shape here
             raise _Skip("compiled on the tiles workload only (minutes of compilation per shape)")
         t0 = time.perf_counter()

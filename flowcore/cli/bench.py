@@ -43,9 +43,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--requests", type=int, default=None, help="load: REST requests (default 200)")
     p.add_argument(
         "--only",
-        choices=("configs", "runtimes"),
+        choices=("configs", "runtimes", "runtimes-no-compile"),
         default=None,
-        help="model: only the Table I networks (configs) or only the runtime table",
+        help="model: only the Table I networks (configs), only the runtime table, or the "
+        "runtime table without torch.compile (minutes of compilation)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     g = p.add_argument_group("extract")
