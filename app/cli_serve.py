@@ -102,7 +102,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--runtime",
         choices=("auto", "pytorch", "openvino", "onnxruntime"),
         default="auto",
-        help="where the network runs (default auto: OpenVINO where installed, else PyTorch; one "
+        help="where the network runs (default auto: the measured default, PyTorch eager; one "
         "that is absent or fails its check against PyTorch falls back to PyTorch)",
     )
 

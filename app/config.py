@@ -72,7 +72,7 @@ class ServeConfig:
     precision: str = (
         "auto"  # network inference: auto (bf16 where the CPU has bf16 units) | fp32 | bf16
     )
-    # where the network runs: auto (the measured default, OpenVINO where installed) | pytorch
+    # where the network runs: auto (the measured default: PyTorch eager) | pytorch
     # | openvino | onnxruntime; a runtime that is absent or fails its check -> PyTorch
     runtime: str = "auto"
 

@@ -66,8 +66,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--runtime",
         choices=("auto", "pytorch", "openvino", "onnxruntime"),
         default="auto",
-        help="where the network runs (default auto: OpenVINO where installed, else PyTorch; "
-        "a runtime that is absent or fails its check against PyTorch falls back to it)",
+        help="where the network runs (default auto: the measured default, PyTorch eager; a "
+        "runtime that is absent or fails its check against PyTorch falls back to it)",
     )
     p.add_argument(
         "--precision",

@@ -14,9 +14,9 @@ PyTorch eager float32 on a fixed random input the first time it is built in a pr
 a graph runtime that is not installed, fails to build or fails the check is replaced by
 PyTorch eager (:class:`FallbackRunner`), which says why in ``fallback_reason``.
 
-Measured (docs/model.md, ``flowviz bench model --json``): on the shipped network at tile
-size, OpenVINO float32 is the fastest float32 runtime; PyTorch eager bf16 autocast and
-OpenVINO bf16 need the CPU's bf16 units.
+Measured (docs/model.md, ``flowviz bench model --only runtimes --json``): on the shipped
+network no graph runtime beat PyTorch eager with ``forward_pair`` by more than the noise, so
+"auto" is PyTorch; the graph runtimes stay selectable (optional imports) and checked.
 """
 
 from __future__ import annotations
@@ -72,11 +72,18 @@ def runtime_version(runtime: str) -> str:
     return importlib.metadata.version(_MODULES[runtime])
 
 
+# What "auto" runs: the fastest runtime of `flowviz bench model --only runtimes` that keeps
+# the flow (docs/model.md): PyTorch eager with forward_pair. OpenVINO and ONNX Runtime fp32
+# were no faster than it on this network (its passes are oneDNN convolutions either way);
+# int8 moved the flow by a cell on average.
+AUTO_RUNTIME = "pytorch"
+
+
 def resolve_runtime(runtime: str) -> str:
-    """``"auto"`` -> the measured default: OpenVINO where installed, else PyTorch; any
-    other name is returned as it is after checking it is known."""
+    """``"auto"`` -> the measured default (:data:`AUTO_RUNTIME`); any other name is
+    returned as it is after checking it is known."""
     if runtime == "auto":
-        return "openvino" if runtime_available("openvino") else "pytorch"
+        return AUTO_RUNTIME
     if runtime not in RUNTIMES:
         raise ValueError(f"runtime must be auto or one of {', '.join(RUNTIMES)}, got {runtime!r}")
     return runtime

@@ -74,11 +74,10 @@ def test_unknown_runtime_is_refused():
         resolve_runtime("tensorrt")
 
 
-def test_auto_picks_openvino_only_where_installed(monkeypatch):
+def test_auto_is_the_measured_default_and_needs_nothing_installed(monkeypatch):
     monkeypatch.setattr(rt, "runtime_available", lambda name: name == "pytorch")
-    assert resolve_runtime("auto") == "pytorch"
-    monkeypatch.setattr(rt, "runtime_available", lambda name: True)
-    assert resolve_runtime("auto") == "openvino"
+    assert resolve_runtime("auto") == rt.AUTO_RUNTIME == "pytorch"
+    assert isinstance(make_runner(build_model(CFG), CFG, runtime="auto"), TorchRunner)
 
 
 def test_absent_runtime_falls_back_to_pytorch_and_says_why(model, monkeypatch):
