@@ -9,7 +9,9 @@ from app.config import ServeConfig
 from app.errors import install_error_handlers
 from app.routers import (
     camera,
+    changes,
     current,
+    docs,
     extract,
     finetune,
     frames,
@@ -37,6 +39,8 @@ def create_app(
         version=__version__,
         description="Self-supervised scene flow on lidar grid maps and camera images: views, "
         "results, loss weights, finetuning.",
+        docs_url=None,  # served offline by app.routers.docs
+        redoc_url=None,
     )
     policy = policy or guard_policy(services.state.config)
     app.state.flowviz = services
@@ -48,16 +52,19 @@ def create_app(
         camera,
         trajectory,
         current,
+        changes,
         legend,
         loss_weights,
         finetune,
         model,
         extract,
         page,
+        docs,
     ):
         app.include_router(r.router)
     install_error_handlers(app)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    app.mount(docs.ASSETS_URL, docs.assets(), name="docs-assets")
     app.add_middleware(RequestGuard, policy=policy)
     return app
 

@@ -137,6 +137,10 @@ class ResultOut(BaseModel):
     )
     losses: dict[str, float | None]
     metrics: dict[str, float | None]
+    metrics_note: str | None = Field(
+        default=None,
+        description="which metrics are absent or null for want of ground truth, and why",
+    )
     timings_ms: dict[str, float | None]
     views: list[str]
     model_version: int
@@ -193,6 +197,14 @@ class TrajectoryOut(BaseModel):
     computed_now: int
     complete: bool
     job: WorkOut | None = None
+    kiss_icp: TrackOut | None = Field(
+        default=None,
+        description="without reference poses: KISS-ICP's odometry on the same scans, as far "
+        "as the trajectory job registered them (null with the twin or other posed data)",
+    )
+    kiss_icp_note: str | None = Field(
+        default=None, description="why kiss_icp is null on a sequence without poses"
+    )
 
 
 # -- loss weights, finetune, model ------------------------------------------------------------
@@ -247,7 +259,11 @@ class JobOut(BaseModel):
 
 
 class SaveRequest(Strict):
-    path: str = Field(min_length=1, max_length=4096, description="a new .pt file; never overwrites")
+    path: str = Field(
+        max_length=4096,
+        description="a new .pt file in the save folder; never overwrites (an empty name is a "
+        "422 saying so)",
+    )
 
 
 class SaveOut(BaseModel):
@@ -399,3 +415,22 @@ class CameraExtractOut(BaseModel):
 
 class ErrorOut(BaseModel):
     detail: str | list | dict
+
+
+# -- the change feed --------------------------------------------------------------------------
+class ChangesOut(BaseModel):
+    """GET /api/changes: the shared state every client follows, and what changed."""
+
+    cursor: int = Field(description="pass as ?after= to wait for the next change")
+    changed: list[str] = Field(
+        description="kinds changed since ?after (every kind without it): current, model, "
+        "weights, job, finetune_settings, work"
+    )
+    revisions: dict[str, int] = Field(description="the cursor of each kind's latest change")
+    closing: bool = Field(description="the server is shutting down: stop polling")
+    current: CurrentOut
+    loss_weights: LossWeightsOut  # type: ignore[valid-type]
+    finetune_settings: FinetuneSettingsOut
+    model: ModelOut
+    job: JobOut | None = Field(description="the newest finetune job")
+    work: list[WorkOut] = Field(description="the long jobs not finished, and the newest one")

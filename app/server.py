@@ -8,6 +8,7 @@ viewer, viser, the player and the prefetcher, in that order.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import threading
 import time
@@ -23,6 +24,20 @@ from app.viewer.viewer import Viewer
 
 log = logging.getLogger("flowviz.app")
 GRACEFUL_SHUTDOWN_S = 2
+
+
+class _Uvicorn(uvicorn.Server):
+    """uvicorn that ends the open long-polls first when it is asked to stop (Ctrl-C,
+    SIGTERM, :meth:`AppServer.stop`): they answer ``closing`` at once instead of being
+    cancelled after the graceful timeout (an HTTP 500 and a CancelledError traceback)."""
+
+    def __init__(self, config: uvicorn.Config, on_exit):
+        super().__init__(config)
+        self._on_exit = on_exit
+
+    def handle_exit(self, sig, frame) -> None:
+        self._on_exit()
+        super().handle_exit(sig, frame)
 
 
 class AppServer:
@@ -46,7 +61,7 @@ class AppServer:
             )
         self.viewer = Viewer(services, self.viser)
         self.app = create_app(services, viewer_port=self.viewer_port, policy=guard_policy(config))
-        self.uvicorn = uvicorn.Server(
+        self.uvicorn = _Uvicorn(
             uvicorn.Config(
                 self.app,
                 host=config.host,
@@ -55,7 +70,8 @@ class AppServer:
                 access_log=False,
                 # Open pages hold long-polls (up to 30 s): they must not delay Ctrl-C.
                 timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
-            )
+            ),
+            on_exit=self.state.end_polls,
         )
         self._thread: threading.Thread | None = None
 
@@ -93,6 +109,7 @@ class AppServer:
         self.uvicorn.run()  # installs the SIGINT/SIGTERM handlers; returns on Ctrl-C
 
     def stop(self) -> None:
+        self.state.end_polls()
         self.uvicorn.should_exit = True
         if self._thread is not None:
             self._thread.join(timeout=10.0)
@@ -101,7 +118,12 @@ class AppServer:
         self.services.close()
 
 
-def serve(services: Services, config: ServeConfig) -> int:
+def serve(services: Services, config: ServeConfig, *, end_process: bool = False) -> int:
+    """Serve until Ctrl-C (or SIGTERM); 0 once both servers and every thread stopped.
+
+    ``end_process`` (``flowviz serve``): then end the process at once with ``os._exit``:
+    everything was stopped and flushed, and the interpreter's own teardown of torch, viser
+    and the loaded data takes seconds (2.5-6 s measured on this machine) for nothing."""
     server = AppServer(services, config)
     page, viewer = server.urls
     print(f"flowviz: dashboard   {page}", file=sys.stderr)
@@ -119,4 +141,9 @@ def serve(services: Services, config: ServeConfig) -> int:
     finally:
         server.stop()
         print("flowviz: stopped", file=sys.stderr)
+    if end_process:
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     return 0

@@ -39,7 +39,7 @@ from app.config import ServeConfig
 from app.jobs import FinetuneJob, FinetuneSettings, JobRegistry
 from app.model_store import ModelStore
 from app.results import CachedPair, PairEntry, ResultKey, analysis_settings
-from app.trajectory import Track, estimated_track, first_missing, reference_track
+from app.trajectory import KissTrack, Track, estimated_track, first_missing, reference_track
 from app.views import FLOW_ONLY_VIEWS, render_flow_view, render_view
 from app.work import LEASE_S, WorkJob, WorkQueue
 from flowcore.camera.network import CameraNetwork
@@ -80,14 +80,35 @@ class Current:
     version: int
 
 
-EventKind = Literal["current", "model", "weights", "job", "finetune_settings"]
+EventKind = Literal["current", "model", "weights", "job", "finetune_settings", "work"]
+EVENT_KINDS: tuple[EventKind, ...] = (
+    "current",
+    "model",
+    "weights",
+    "job",
+    "finetune_settings",
+    "work",
+)
 
 
 @dataclass(frozen=True)
 class StateEvent:
+    """One change. ``cursor`` numbers every change of any kind (the change feed's cursor)."""
+
     kind: EventKind
     current: Current
     job_id: str | None = None
+    cursor: int = 0
+
+
+@dataclass(frozen=True)
+class Changes:
+    """What changed after a cursor: ``kinds`` (all kinds for a new client) up to ``cursor``;
+    ``revisions`` the cursor of each kind's latest change (0: never changed)."""
+
+    cursor: int
+    kinds: tuple[EventKind, ...]
+    revisions: dict[str, int]
 
 
 @dataclass(frozen=True)
@@ -105,6 +126,9 @@ class ModelInfo:
 
 @dataclass(frozen=True)
 class TrajectoryView:
+    """``kiss_icp``: KISS-ICP's odometry, only for a sequence without reference poses (as
+    far as the trajectory job registered it); ``kiss_icp_note`` why it is None there."""
+
     seq: str
     n_frames: int
     estimated: Track
@@ -112,6 +136,8 @@ class TrajectoryView:
     reference_note: str | None
     computed_now: int
     complete: bool
+    kiss_icp: Track | None = None
+    kiss_icp_note: str | None = None
 
 
 class AppState:
@@ -150,9 +176,13 @@ class AppState:
         self._frames: OrderedDict[tuple[str, int], Frame] = OrderedDict()
         self._motions: dict[tuple[str, str, LossConfig], dict[int, np.ndarray]] = {}
         self._reference: dict[str, tuple[np.ndarray | None, str | None]] = {}
+        self._kiss: dict[str, KissTrack] = {}  # sequences without poses: KISS-ICP beside
         self.jobs = JobRegistry()
-        self.work = WorkQueue()  # long work: trajectory pairs, extractions (app.work)
+        # long work: trajectory pairs, extractions (app.work); each step is a "work" change
+        self.work = WorkQueue(on_change=lambda job: self._emit("work", job_id=job.id))
         self._listeners: list[Callable[[StateEvent], None]] = []
+        self._cursor = 0
+        self._revisions: dict[str, int] = dict.fromkeys(EVENT_KINDS, 0)
         self._compute_gate = threading.Lock()
         self.last_compute_ms: dict[str, float] = {}
         first = seq if seq is not None else catalogue.ids()[0]
@@ -175,13 +205,31 @@ class AppState:
     def _emit(self, kind: EventKind, *, job_id: str | None = None) -> None:
         assert not self.lock._is_owned(), "events are sent after the lock is released"  # type: ignore[attr-defined]
         with self.lock:
-            event = StateEvent(kind, self._current, job_id)
+            self._cursor += 1
+            self._revisions[kind] = self._cursor
+            event = StateEvent(kind, self._current, job_id, self._cursor)
             listeners = list(self._listeners)
         for fn in listeners:
             try:
                 fn(event)
             except Exception:  # a broken listener must not break the request that changed state
                 log.exception("state listener failed on %s", kind)
+
+    @property
+    def cursor(self) -> int:
+        """The number of the latest change (any kind); a lock-free read for long-polls."""
+        return self._cursor
+
+    def changes_since(self, after: int | None) -> Changes:
+        """The kinds changed after cursor ``after`` (None, or a cursor from before a server
+        restart, i.e. above the current one: every kind)."""
+        with self.lock:
+            cursor, revisions = self._cursor, dict(self._revisions)
+        if after is None or after > cursor:
+            kinds = EVENT_KINDS
+        else:
+            kinds = tuple(k for k in EVENT_KINDS if revisions[k] > after)
+        return Changes(cursor, kinds, revisions)
 
     @property
     def compute_gate(self) -> threading.Lock:
@@ -578,24 +626,55 @@ class AppState:
         poses, note = self.reference_poses(seq)
         est = estimated_track(motions)
         ref = None if poses is None else reference_track(poses)
-        return TrajectoryView(seq, n, est, ref, note, computed, len(est.frames) == n)
+        kiss, kiss_note = None, None
+        if poses is None:
+            track = self.kiss_track(seq)
+            kiss = track.track()
+            kiss_note = track.note or (
+                None if kiss is not None else "not computed yet: compute the trajectory"
+            )
+        return TrajectoryView(
+            seq, n, est, ref, note, computed, len(est.frames) == n, kiss, kiss_note
+        )
+
+    def kiss_track(self, seq: str) -> KissTrack:
+        """KISS-ICP's odometry of ``seq`` (a sequence without reference poses)."""
+        with self.lock:
+            return self._kiss.setdefault(seq, KissTrack())
+
+    def _missing_pairs(self, seq: str, key, target: int) -> list[int]:
+        """The pairs in [1, target] whose network motion (under ``key``: sequence, model
+        version, weights) is missing or, without reference poses, whose frame KISS-ICP
+        has not registered yet."""
+        with self.lock:
+            known = dict(self._motions.get(key, {}))
+        kiss = self.kiss_track(seq) if self.reference_poses(seq)[0] is None else None
+        return [
+            i
+            for i in range(1, target + 1)
+            if i not in known or (kiss is not None and not kiss.stopped and kiss.count <= i)
+        ]
 
     def trajectory_job(self, seq: str, compute_to: int) -> WorkJob | None:
         """Queue (or renew) the job that computes the missing pairs up to ``compute_to`` with
-        the current model and weights; None when none is missing. One job per sequence,
-        model version and weights: a second client asking joins (and renews) it."""
+        the current model and weights (and, without reference poses, KISS-ICP's poses of
+        the same frames); None when none is missing. One job per sequence, model version
+        and weights: a second client asking joins (and renews) it. Each step is one pair
+        (a "work" change: progress per pair)."""
         self.check_frame(seq, compute_to)
         with self.lock:
             key = self._table_key(seq)
-            motions = self._motions.get(key, {})
-            missing = sum(1 for i in range(1, compute_to + 1) if i not in motions)
+
+        def left(target: int) -> int:
+            return len(self._missing_pairs(seq, key, target))
+
         existing = self.work.find("trajectory", key)
         if existing is not None:
             target = max(existing.target or 0, compute_to)
-            with self.lock:
-                motions = self._motions.get(key, {})
-                left = sum(1 for i in range(1, target + 1) if i not in motions)
-            return self.work.renew(existing.id, target=target, total=max(existing.done + left, 1))
+            return self.work.renew(
+                existing.id, target=target, total=max(existing.done + left(target), 1)
+            )
+        missing = left(compute_to)
         if missing == 0:
             return None
 
@@ -604,13 +683,18 @@ class AppState:
                 if self._table_key(seq) != key:
                     job.reason = "the model or the loss weights changed; ask again"
                     return True
-                known = dict(self._motions.get(key, {}))
-            i = first_missing(known, job.target + 1)
-            if i is None:
+            missing = self._missing_pairs(seq, key, job.target)
+            if not missing:
                 return True
-            self.analysed(self.pair(seq, i))
+            i = missing[0]
+            with self.lock:
+                has_motion = i in self._motions.get(key, {})
+            if not has_motion:
+                self.analysed(self.pair(seq, i))
+            if self.reference_poses(seq)[0] is None:
+                self.kiss_track(seq).extend_to(i, lambda k: self.frame(seq, k).points_lidar)
             job.done += 1
-            return first_missing({**known, i: None}, job.target + 1) is None
+            return not self._missing_pairs(seq, key, job.target)
 
         return self.work.submit(
             "trajectory",
@@ -647,10 +731,15 @@ class AppState:
         self._emit("job", job_id=job_id)
 
     # -- life cycle ------------------------------------------------------------------------------
+    def end_polls(self) -> None:
+        """Mark the state closed: open long-polls answer at once (the first step of a
+        shutdown, before the HTTP server waits for its connections)."""
+        self._closed.set()
+
     def close(self) -> None:
         """Mark the state closed (long-polls return) and stop the work queue; the services'
         threads are stopped by :meth:`app.services.Services.close`."""
-        self._closed.set()
+        self.end_polls()
         self.work.close()
         self._analysis_pool.shutdown(wait=False, cancel_futures=True)
         self._grid_pool.shutdown(wait=False, cancel_futures=True)
