@@ -681,7 +681,7 @@ class AppState:
         def step(job: WorkJob) -> bool:
             with self.lock:
                 if self._table_key(seq) != key:
-                    job.reason = "the model or the loss weights changed; ask again"
+                    job.reason = "the served weights or the loss settings changed; ask again"
                     return True
             missing = self._missing_pairs(seq, key, job.target)
             if not missing:

@@ -71,11 +71,17 @@ def test_a_job_nobody_asks_about_stops(client, state, monkeypatch):
 
 
 def test_a_model_change_ends_the_job(client, state):
+    # other weights: the job's motion table is no longer the served one. (A Reset to the
+    # weights the job started with changes nothing: the table is keyed on the weights'
+    # hash, issue 17, and the job goes on.)
+    model, version = state.model_copy()
+    for p in model.parameters():
+        p.data.mul_(1.5)
     with state.compute_gate:
         job = _in_thread(
             lambda: client.get(f"/api/sequences/09/trajectory?compute_to={N_FRAMES - 1}")
         ).json()["job"]
-        state.reset_model()
+        state.install_model(model, based_on_version=version)
     final = state.work.wait(job["id"], LIMIT_S)
     assert final.finished and final.done <= 1
 
