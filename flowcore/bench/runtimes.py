@@ -245,6 +245,8 @@ def _time_workload(
             skipped["openvino_int8"] = "nncf is not installed"
         except Exception as exc:
             skipped["openvino_int8"] = f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
+    else:
+        skipped["openvino_int8"] = "openvino is not installed"
     ref = eager_reference()
     diffs = {k: flow_difference(fn(), ref) for k, fn in fns.items()}
     times = _interleaved(fns, repeats)
