@@ -79,12 +79,23 @@ class Renderings:
             return value, True
 
 
+@dataclass(frozen=True)
+class AnalysedFlow:
+    """What an entry keeps of its :class:`PairFlow` once analysed: the arrays the
+    flow-only views and the next pair's grid reuse need (the result holds them too), not
+    the frames and network tensors."""
+
+    grid_1: object
+    grid_2: object
+    flow_fw: np.ndarray
+
+
 @dataclass
 class PairEntry(Renderings):
     """One cached pair: its flow at once, its analysis (losses, masks, fit, boxes, metrics)
     made on first use (:meth:`result`), each once, and its renderings."""
 
-    flow: PairFlow
+    flow: PairFlow | AnalysedFlow
     key: ResultKey
     analyse: Callable[[PairFlow], PairResult] = field(repr=False)
     _result: PairResult | None = field(default=None, repr=False)
@@ -111,7 +122,10 @@ class PairEntry(Renderings):
         if self._result is None:
             with self._analysis_lock:
                 if self._result is None:
-                    self._result = self.analyse(self.flow)
+                    r = self.analyse(self.flow)
+                    self._result = r
+                    # the frames and the network's tensors are not needed any more
+                    self.flow = AnalysedFlow(r.grid_1, r.grid_2, r.flow_fw)
                     self._result_nbytes = None
         return self._result
 
@@ -137,7 +151,7 @@ class CachedPair:
         return self.entry.key
 
     @property
-    def flow(self) -> PairFlow:
+    def flow(self) -> PairFlow | AnalysedFlow:
         return self.entry.flow
 
     @property

@@ -61,6 +61,8 @@ def test_analysis_runs_once_whoever_asks_first(state, counted):
     b = state.analysed(state.pair("09", 3))
     assert a.T_2_from_1 is b.T_2_from_1
     assert counted["flow"] == [(2, 3)] and counted["analyse"] == [(2, 3)]
+    # analysed, the entry lets go of the frames and the network's tensors
+    assert not hasattr(entry.flow, "x1") and entry.flow.grid_2 is a.grid_2
 
 
 def test_a_weight_change_reweights_the_losses_without_recomputing(state, counted):
