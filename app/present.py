@@ -61,6 +61,8 @@ def views_token(model_version: int, loss_config) -> str:
     }
     key = repr(dataclasses.replace(loss_config, **on))
     return f"m{model_version}-{zlib.crc32(key.encode()):08x}"
+
+
 FLOW_GT_METRICS = ("epe_static_m", "epe_moving_m", "epe_all_m", "outlier_pct", "moving_iou_pct")
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from flowcore.grid.layers import LAYER_NAMES
 from flowcore.grid.spec import GridSpec
 from flowcore.losses import LossConfig
-from flowcore.pipeline import PairResult
+from flowcore.pipeline import PairFlow, PairResult
 from flowcore.viz import (
     FLOW_FULL_SCALE_CELLS,
     LAYER_DISPLAY_RANGES,
@@ -204,6 +204,18 @@ def _bar(name: str) -> np.ndarray:
             values = vmin + t * (vmax - vmin)
         row = layer_to_rgb(values[None, :], name)[0]
     return np.ascontiguousarray(np.broadcast_to(row[None], (h, w, 3)))
+
+
+# views a pair's flow alone gives (PairFlow, before the analysis): the first image of a frame
+FLOW_ONLY_VIEWS: frozenset[str] = frozenset({"scene_flow"})
+
+
+def render_flow_view(flow: PairFlow, name: str) -> np.ndarray:
+    """(H, W, 3) uint8 RGB of ``scene_flow`` or a grid layer of frame 2 from the pair's flow
+    (no analysis needed); the same pixels :func:`render_view` gives for them."""
+    if name in FLOW_ONLY_VIEWS:
+        return flow_to_rgb(flow.flow_fw)
+    return render_layer(flow.grid_2, name)
 
 
 def legend_png(name: str, *, size: int = 128) -> bytes:

@@ -43,6 +43,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--clients", type=int, default=None, help="load: viser websocket clients (default 8)"
     )
     p.add_argument("--requests", type=int, default=None, help="load: REST requests (default 200)")
+    p.add_argument(
+        "--only",
+        choices=("configs", "runtimes", "runtimes-no-compile"),
+        default=None,
+        help="model: only the Table I networks (configs), only the runtime table, or the "
+        "runtime table without torch.compile (minutes of compilation)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     a = p.add_argument_group("app (the browser part: Chromium, app.bench_browser)")
     a.add_argument(
@@ -118,6 +125,10 @@ def run(args: argparse.Namespace) -> int:
             f"--no-browser, --browser-frames and --reference-page apply to bench app only, "
             f"not {args.name}"
         )
+    if args.only is not None:
+        if args.name != "model":
+            raise FlowvizError(f"--only applies to bench model only, not {args.name}")
+        kwargs["only"] = args.only
     from flowcore.bench.env import with_environment
 
     result = with_environment(mod.run(**kwargs))

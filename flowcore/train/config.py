@@ -334,8 +334,9 @@ class RunConfig:
     # "default" is the shipped network.
     init_checkpoint: str | None = None
     # Run both directions (g1 -> g2 and g2 -> g1) as one network pass of 2B pairs (the
-    # same flows: the network has no batch statistics); false = two passes of B, the step
-    # as it was before (`flowviz bench train`'s reference).
+    # same flows: the network has no batch statistics), with the shared encoder run once
+    # per grid (FlowNetC.forward_pair; under DDP the 2B batch through forward); false = two
+    # passes of B, the step as it was before (`flowviz bench train`'s reference).
     directions_in_one_pass: bool = True
 
     def __post_init__(self) -> None:

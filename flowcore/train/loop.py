@@ -193,7 +193,10 @@ def _train(
         with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=use_bf16):
             # both directions in one pass of 2B pairs: the same flows as two passes (the
             # network has no batch statistics), at a better use of the cores
-            if config.run.directions_in_one_pass:
+            if config.run.directions_in_one_pass and net is model:
+                # the shared encoder sees each grid once (FlowNetC.forward_pair)
+                flows_fw, flows_bw = model.forward_pair(g1b, g2b)
+            elif config.run.directions_in_one_pass:  # DDP wraps forward only
                 flows = net(torch.cat([g1b, g2b]), torch.cat([g2b, g1b]))
                 n_fw = g1b.shape[0]
                 flows_fw = [f[:n_fw] for f in flows]
