@@ -50,7 +50,7 @@ def frame_result(frame: FrameDep, state: StateDep) -> ResultOut:
         model_version=state.model_version,
         reference_T=ref,
         reference_note=note,
-        loss_config=entry.key.loss_config,
+        loss_config=entry.loss_config,
     )
 
 
