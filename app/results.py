@@ -102,6 +102,10 @@ class PairEntry(Renderings):
     _analysis_lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
     _result_nbytes: int | None = field(default=None, repr=False)
     _seen: dict = field(default_factory=dict, repr=False)
+    # a leaf lock (nothing is acquired under it): callers hold the state's lock when they
+    # ask for a view, and a rendering holds the entry's lock while it takes the state's
+    # (after an analysis), so sharing the renderings' lock here would deadlock the two
+    _seen_lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     @property
     def analysed(self) -> bool:
@@ -109,7 +113,7 @@ class PairEntry(Renderings):
 
     def seen_with(self, loss_config: LossConfig) -> CachedPair:
         """This entry as seen with ``loss_config``'s weights (the same object each time)."""
-        with self.lock:
+        with self._seen_lock:
             hit = self._seen.get(loss_config)
             if hit is None:
                 while len(self._seen) >= 4:
