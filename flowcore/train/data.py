@@ -32,6 +32,11 @@ def epoch_pair_index(position: int, n: int, seed: int) -> int:
     return int(np.random.default_rng([seed, epoch]).permutation(n)[j])
 
 
+def stack_batch(items: list[tuple[np.ndarray, ...]]) -> tuple[torch.Tensor, ...]:
+    """Per-sample tuples of arrays -> one (B, ...) tensor per position."""
+    return tuple(torch.from_numpy(np.stack(parts)) for parts in zip(*items, strict=True))
+
+
 class PairSource:
     """Frame pairs of several sequences, with a small LRU of loaded scans."""
 
@@ -284,7 +289,7 @@ class PairSource:
                     pair, aug, crop_origin=origin, with_proxy=with_proxy, with_teacher=with_teacher
                 )
             )
-        return tuple(torch.from_numpy(np.stack(parts)) for parts in zip(*items, strict=False))
+        return stack_batch(items)
 
     def draw(
         self, position: int, seed: int

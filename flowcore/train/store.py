@@ -46,7 +46,7 @@ import numpy as np
 import torch
 
 from flowcore.paths import cache_dir
-from flowcore.train.data import PairSource, epoch_pair_index
+from flowcore.train.data import PairSource, epoch_pair_index, stack_batch
 
 STORE_VERSION = 2
 CONFIDENCE_SCALE = 255.0
@@ -135,7 +135,7 @@ class SampleStore:
             items.append(
                 self.item(epoch_pair_index(position, self.n, seed))[: 6 if with_teacher else 4]
             )
-        return tuple(torch.from_numpy(np.stack(parts)) for parts in zip(*items, strict=True))
+        return stack_batch(items)
 
 
 def _fill(root: Path, source: PairSource, positions, seed: int, with_teacher: bool, shapes) -> list:
@@ -215,14 +215,14 @@ def build_store(
         teacher=config.teacher,
     )
     n = samples_per_pair * len(src)
-    if config.teacher.enabled:
-        src.prepare_teacher()  # odometry and motion checks once, not once per worker
     key = store_key(config, n)
     base = Path(root) if root is not None else cache_dir() / "train_store"
     final = base / key
     if (final / "index.json").is_file():
         return SampleStore(final)
     with_teacher = config.teacher.enabled
+    if with_teacher:
+        src.prepare_teacher()  # odometry and motion checks once, not once per worker
     cells = config.data.crop_cells
     channels = config.model.in_channels
     shapes = _shapes(n, channels, cells, with_teacher)
