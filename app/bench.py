@@ -120,7 +120,13 @@ def _run_server(*, repeats: int, seq: str, with_viewer: bool, playback_s: float)
                 "stages": result.timings_ms,
             }
 
-        first = [switch(i) for i in timed]
+        # a jump to a frame never computed, then one step forward from it (Next): the
+        # step finds frame i's grid and its encoder features from the jump's pair
+        first, steps = [], []
+        for i in timed:
+            first.append(switch(i))
+            if i + 1 < n:
+                steps.append(switch(i + 1))
         again = [switch(i) for _ in range(3) for i in timed]
         pngs = []
         for i in timed:
@@ -135,7 +141,7 @@ def _run_server(*, repeats: int, seq: str, with_viewer: bool, playback_s: float)
         stages = [s["stages"] for s in first]
         profile = {
             k: _median([s[k] for s in stages if k in s])
-            for k in ("grid", "inference", "analysis", "total")
+            for k in ("grid", "inference", "inference_backward", "analysis", "total")
         }
         med = {
             k: _median([s[k] for s in first]) for k in ("flow", "first_image", "analysed", "total")
@@ -143,6 +149,10 @@ def _run_server(*, repeats: int, seq: str, with_viewer: bool, playback_s: float)
         cached = {
             k: _median([s[k] for s in again]) for k in ("flow", "first_image", "analysed", "total")
         }
+        step = {
+            k: _median([s[k] for s in steps]) for k in ("flow", "first_image", "analysed", "total")
+        }
+        step_stages = [s["stages"] for s in steps]
         uncached_ms, cached_ms = med["total"], cached["total"]
         pipeline = state.pipeline()
         return {
@@ -166,6 +176,13 @@ def _run_server(*, repeats: int, seq: str, with_viewer: bool, playback_s: float)
             "switch_uncached_first_image_ms": med["first_image"],
             # everything: + the analysis (losses, masks, fit) + the 3D viewer's redraw
             "switch_uncached_ms": uncached_ms,
+            # one frame forward from a computed one (Next, or playing), never computed
+            "step_uncached_first_image_ms": step["first_image"],
+            "step_uncached_ms": step["total"],
+            "profile_step_uncached_ms": {
+                k: _median([s[k] for s in step_stages if k in s])
+                for k in ("grid", "inference", "inference_backward", "analysis")
+            },
             "switch_cached_ms": cached_ms,
             "reference": {
                 "name": "issue 19 targets",
@@ -210,6 +227,7 @@ def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
     import torch
 
     from flowcore.losses import upsample_flow
+    from flowcore.model.staged import GridEncodings, StagedPair
     from flowcore.model.tiling import tiled_flow
 
     pipeline = state.pipeline()
@@ -232,7 +250,22 @@ def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
             flow_fn, a, b, tile=pipeline.tile_cells, overlap=pipeline.tile_overlap_cells
         )
 
-    served, ref = [], []
+    class _Grid:  # a key for the encodings (the app keys them on its GridMap objects)
+        pass
+
+    def forward_first(a, b, *, grid_1_encoded: bool) -> float:
+        """ms to the forward flow alone, as the app's first image gets it (the backward
+        direction is deferred to the analysis)."""
+        encodings, g1, g2 = GridEncodings(), _Grid(), _Grid()
+        stage = dict(tile=pipeline.tile_cells, overlap=pipeline.tile_overlap_cells)
+        stage.update(bf16=pipeline.bf16_autocast, encodings=encodings)
+        if grid_1_encoded:  # stepping forward: frame i was the previous pair's frame 2
+            StagedPair(model, b, a, grid_1=_Grid(), grid_2=g1, **stage)
+        t = time.perf_counter()
+        StagedPair(model, a, b, grid_1=g1, grid_2=g2, **stage).forward()
+        return 1000.0 * (time.perf_counter() - t)
+
+    served, ref, jump, step = [], [], [], []
     for a, b in pairs:
         t = time.perf_counter()
         pipeline.infer(a, b)
@@ -240,12 +273,27 @@ def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
         t = time.perf_counter()
         previous(a, b)
         ref.append(1000.0 * (time.perf_counter() - t))
-    return {
+        if pipeline.staged():
+            jump.append(forward_first(a, b, grid_1_encoded=False))
+            step.append(forward_first(a, b, grid_1_encoded=True))
+    out = {
         "name": "PyTorch eager fp32, model(cat(a, b), cat(b, a)) on the same tiles",
         "served_ms": _median(served),
         "reference_ms": _median(ref),
         "ratio_reference_over_served": round(_median(ref) / _median(served), 2),
     }
+    if jump:
+        out.update(
+            {
+                # the first image's network time: both grids encoded, the forward direction
+                "served_forward_first_jump_ms": _median(jump),
+                "ratio_reference_over_forward_first_jump": round(_median(ref) / _median(jump), 2),
+                # stepping forward: frame 1's encoder features kept from the previous pair
+                "served_forward_first_step_ms": _median(step),
+                "ratio_reference_over_forward_first_step": round(_median(ref) / _median(step), 2),
+            }
+        )
+    return out
 
 
 def _playback(state, seq: str, n: int, *, duration_s: float) -> dict:

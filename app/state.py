@@ -530,7 +530,9 @@ class AppState:
             with self._compute_gate:
                 t0 = time.perf_counter()
                 self._grid_ahead(seq, index + 1, pipeline)  # the next scan, during the network
-                flow = pipeline.run_flow(frame_1, frame_2, grid_1=grid_1, grid_2=grid_2)
+                flow = pipeline.run_flow(
+                    frame_1, frame_2, grid_1=grid_1, grid_2=grid_2, defer_backward=True
+                )
                 wall_ms = 1000.0 * (time.perf_counter() - t0)
             # the analysis comes after the flow is shown (or when a client asks for it first)
             entry = PairEntry(flow, key, pipeline.analyse)

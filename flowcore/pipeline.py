@@ -26,6 +26,7 @@ from flowcore.grid.spec import GridSpec
 from flowcore.losses import LossConfig, analyse_pair, upsample_flow
 from flowcore.model import ModelConfig, build_model
 from flowcore.model.runtime import RunnerCache, make_runner
+from flowcore.model.staged import Deferred, GridEncodings, StagedPair, can_stage
 from flowcore.model.tiling import tiled_pair_flow
 
 
@@ -99,6 +100,8 @@ class PairFlow:
 
     x1, x2: network inputs (1, C, H, W); occ1, occ2: occupancy (1, 1, H, W); fw, bw: flows
     (1, 2, H, W) in cells (f_{2<-1} at frame-1 cells, f_{1<-2} at frame-2 cells), torch.
+    ``backward`` holds bw, computed when first read where the pipeline deferred it
+    (``run_flow(defer_backward=True)``: the app's first image needs only fw).
     """
 
     frame_1: Frame
@@ -110,8 +113,13 @@ class PairFlow:
     occ1: torch.Tensor
     occ2: torch.Tensor
     fw: torch.Tensor
-    bw: torch.Tensor
+    backward: Deferred
     timings_ms: dict[str, float]
+
+    @property
+    def bw(self) -> torch.Tensor:
+        """(1, 2, H, W) f_{1<-2} at frame-2 cells (computed now if it was deferred)."""
+        return self.backward.get()
 
     @property
     def flow_fw(self) -> np.ndarray:
@@ -154,6 +162,9 @@ class FlowPipeline:
     # falls back to PyTorch eager, and runtime_info() says which ran.
     runtime: str = "pytorch"
     runners: RunnerCache = field(default_factory=RunnerCache, repr=False, compare=False)
+    # encoder features of the last grids (flowcore.model.staged), shared by the copies:
+    # stepping forward, frame i's grid is encoded once for the pairs (i-1, i) and (i, i+1)
+    encodings: GridEncodings = field(default_factory=GridEncodings, repr=False, compare=False)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, **kwargs) -> FlowPipeline:
@@ -237,6 +248,28 @@ class FlowPipeline:
             pair_fn, x1, x2, tile=self.tile_cells, overlap=self.tile_overlap_cells
         )
 
+    def staged(self) -> bool:
+        """Whether the network runs in stages (:mod:`flowcore.model.staged`): PyTorch eager
+        serving a network that can be split (graph runtimes take whole pairs)."""
+        return can_stage(self.model) and self.runner().describe()["runtime"] == "pytorch-eager"
+
+    def _infer_staged(
+        self, x1: torch.Tensor, x2: torch.Tensor, g1: GridMap, g2: GridMap, defer: bool
+    ) -> tuple[torch.Tensor, Deferred]:
+        staged = StagedPair(
+            self.model,
+            x1,
+            x2,
+            tile=self.tile_cells,
+            overlap=self.tile_overlap_cells,
+            bf16=self.bf16_autocast,
+            encodings=self.encodings,
+            grid_1=g1,
+            grid_2=g2,
+        )
+        fw = staged.forward()
+        return fw, (Deferred(staged.backward) if defer else Deferred.ready(staged.backward()))
+
     def run(
         self,
         frame_1: Frame,
@@ -262,9 +295,12 @@ class FlowPipeline:
         grid_1: GridMap | None = None,
         grid_2: GridMap | None = None,
         flow_fn: FlowFn | None = None,
+        defer_backward: bool = False,
     ) -> PairFlow:
         """The first half of :meth:`run`: grids and both flows, no analysis (what the first
-        image of a frame needs; :meth:`analyse` adds the rest)."""
+        image of a frame needs; :meth:`analyse` adds the rest). ``defer_backward``: where the
+        network runs in stages (:meth:`staged`), the backward flow waits until it is read
+        (by the analysis), so this returns after the forward flow."""
         t: dict[str, float] = {}
         t0 = time.perf_counter()
         g1 = grid_1 if grid_1 is not None else self.grids(frame_1)
@@ -273,22 +309,29 @@ class FlowPipeline:
         x1, occ1 = self.tensors(g1)
         x2, occ2 = self.tensors(g2)
         t0 = time.perf_counter()
-        if flow_fn is None:
+        if flow_fn is None and self.staged():
+            fw, backward = self._infer_staged(x1, x2, g1, g2, defer_backward)
+        elif flow_fn is None:
             fw, bw = self.infer(x1, x2)
+            backward = Deferred.ready(bw)
         else:
             fw, bw = flow_fn(PairInputs(frame_1, frame_2, g1, g2, x1, x2, self.spec))
-            fw, bw = fw.to(x1), bw.to(x1)
+            fw, backward = fw.to(x1), Deferred.ready(bw.to(x1))
         t["inference"] = _ms(t0)
-        return PairFlow(frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, bw, t)
+        return PairFlow(frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, backward, t)
 
     def analyse(self, flow: PairFlow) -> PairResult:
         """The second half of :meth:`run`: losses, rigid fit, masks, boxes, metrics."""
-        t0 = time.perf_counter()
         f = flow
+        deferred = not f.backward.done
+        t0 = time.perf_counter()
+        bw = f.bw  # the network's backward direction, if it was deferred
+        t_bw = {"inference_backward": _ms(t0)} if deferred else {}
+        t0 = time.perf_counter()
         result = self._analyse(
-            f.frame_1, f.frame_2, f.grid_1, f.grid_2, f.x1, f.x2, f.occ1, f.occ2, f.fw, f.bw
+            f.frame_1, f.frame_2, f.grid_1, f.grid_2, f.x1, f.x2, f.occ1, f.occ2, f.fw, bw
         )
-        t = {**f.timings_ms, "analysis": _ms(t0)}
+        t = {**f.timings_ms, **t_bw, "analysis": _ms(t0)}
         return replace(result, timings_ms={**t, "total": round(sum(t.values()), 2)})
 
     @torch.inference_mode()

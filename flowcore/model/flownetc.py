@@ -244,6 +244,24 @@ class FlowNetC(nn.Module):
         flows = self._head(feats, f_a, f_b, slice(None), grid_1)
         return [f[:b] for f in flows], [f[b:] for f in flows]
 
+    def encode(self, grid: Tensor) -> dict[str, Tensor]:
+        """(N, C, H, W) grids -> the features of them that :meth:`flows_from_features`
+        needs (conv3 and the encoder's skip taps), each (N, C', h', w').
+
+        Encoding each grid once and pairing the features is what :meth:`forward_pair` does
+        inside one call; this split lets a caller keep a grid's features for the next pair
+        (:mod:`flowcore.model.staged`)."""
+        feats = self._encode(grid)
+        keep = {"conv3"} | {n for kind, n in self.skip_taps.values() if kind == "feature"}
+        return {k: v for k, v in feats.items() if k in keep}
+
+    def flows_from_features(
+        self, feats_1: dict[str, Tensor], feats_2: dict[str, Tensor], like: Tensor
+    ) -> list[Tensor]:
+        """Flows of grid_2 <- grid_1 from both grids' :meth:`encode` features, as
+        :meth:`forward` returns them (cropped to ``like``'s (H, W), in its dtype)."""
+        return self._head(feats_1, feats_1["conv3"], feats_2["conv3"], slice(None), like)
+
     def _encode(self, x: Tensor) -> dict[str, Tensor]:
         """(N, C, H, W) grids -> the shared encoder's features, padded to the total stride."""
         s = self.total_stride

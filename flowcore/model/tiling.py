@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 
@@ -106,19 +107,58 @@ def tiled_pair_flow(
     b, _, h, w = x1.shape
     if h <= tile and w <= tile:
         return pair_fn(x1, x2)
-    th, tw = min(tile, h), min(tile, w)
-    overlap = min(overlap, th - 1, tw - 1)
-    rows, cols = tile_starts(h, th, overlap), tile_starts(w, tw, overlap)
-    origins = [(r, c) for r in rows for c in cols]  # as tile_origins
-    ramp_r, ramp_c = blend_ramp(th, axis_overlap(rows, th)), blend_ramp(tw, axis_overlap(cols, tw))
-    t1, t2 = _cut(x1, origins, th, tw), _cut(x2, origins, th, tw)
-    fw, bw = pair_fn(t1, t2)  # (n * B, 2, th, tw) each
-    wt = (ramp_r[:, None] * ramp_c[None, :]).to(fw)
-    out = fw.new_zeros(2 * b, 2, h, w)
-    wsum = fw.new_zeros(1, 1, h, w)
-    for k, (r, c) in enumerate(origins):
-        out[:b, :, r : r + th, c : c + tw] += fw[k * b : (k + 1) * b] * wt
-        out[b:, :, r : r + th, c : c + tw] += bw[k * b : (k + 1) * b] * wt
-        wsum[..., r : r + th, c : c + tw] += wt
-    out = out / wsum
-    return out[:b], out[b:]
+    layout = TileLayout.of(h, w, tile, overlap)
+    fw, bw = pair_fn(layout.cut(x1), layout.cut(x2))  # (n * B, 2, th, tw) each
+    return layout.blend(fw, b), layout.blend(bw, b)
+
+
+@dataclass(frozen=True)
+class TileLayout:
+    """The tiles of an (h, w) grid (:func:`tile_origins`) and their blending weights."""
+
+    h: int
+    w: int
+    th: int
+    tw: int
+    origins: tuple[tuple[int, int], ...]
+    ramp_r: torch.Tensor  # (th,)
+    ramp_c: torch.Tensor  # (tw,)
+
+    @classmethod
+    def of(cls, h: int, w: int, tile: int | None, overlap: int = 16) -> TileLayout:
+        """The layout for ``tile``-cell tiles; one tile of the whole grid when ``tile`` is
+        None or the grid is no larger."""
+        if tile is None or (h <= tile and w <= tile):
+            return cls(h, w, h, w, ((0, 0),), torch.ones(h), torch.ones(w))
+        th, tw = min(tile, h), min(tile, w)
+        overlap = min(overlap, th - 1, tw - 1)
+        rows, cols = tile_starts(h, th, overlap), tile_starts(w, tw, overlap)
+        origins = tuple((r, c) for r in rows for c in cols)  # as tile_origins
+        return cls(
+            h,
+            w,
+            th,
+            tw,
+            origins,
+            blend_ramp(th, axis_overlap(rows, th)),
+            blend_ramp(tw, axis_overlap(cols, tw)),
+        )
+
+    def cut(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C, h, w) -> (n * B, C, th, tw), tile-major (the grid itself for one tile)."""
+        if len(self.origins) == 1:
+            return x
+        return _cut(x, list(self.origins), self.th, self.tw)
+
+    def blend(self, tiles: torch.Tensor, b: int) -> torch.Tensor:
+        """(n * B, C, th, tw) per-tile values -> (B, C, h, w), blended over the overlaps."""
+        if len(self.origins) == 1:
+            return tiles
+        th, tw = self.th, self.tw
+        wt = (self.ramp_r[:, None] * self.ramp_c[None, :]).to(tiles)
+        out = tiles.new_zeros(b, tiles.shape[1], self.h, self.w)
+        wsum = tiles.new_zeros(1, 1, self.h, self.w)
+        for k, (r, c) in enumerate(self.origins):
+            out[:, :, r : r + th, c : c + tw] += tiles[k * b : (k + 1) * b] * wt
+            wsum[..., r : r + th, c : c + tw] += wt
+        return out / wsum

@@ -295,15 +295,21 @@ class TeacherTrainConfig:
     (clamped). ``max_motion_disagreement_m``: a pair whose odometry translation is further
     than this from the robust rigid fit of the grids' DIS flow gets no teacher label
     (:mod:`flowcore.teacher.check`; KISS-ICP reports a standstill on straight roads between
-    walls); null = no check."""
+    walls); null = no check. ``mover_weight``: the teacher term weighs the label's movers
+    (confident cells off the label's own rigid motion by more than ``mover_cells``,
+    :mod:`flowcore.teacher.weights`) this many times; 1 = the confidence as it is."""
 
     enabled: bool = False
     weight: float = 1.0
     margin_cells: int = 32
     labels: TeacherConfig = field(default_factory=TeacherConfig)
     max_motion_disagreement_m: float | None = 0.25
+    mover_weight: float = 1.0
+    mover_cells: float = 1.0
 
     def __post_init__(self) -> None:
+        check_number("teacher.mover_weight", self.mover_weight, lo=0.0, hi=1000.0)
+        check_number("teacher.mover_cells", self.mover_cells, lo=0.0, lo_open=True, hi=100.0)
         w = self.weight
         if isinstance(w, bool) or not isinstance(w, (int, float)) or not (0 <= w < 1e6):
             raise ValueError(f"teacher.weight must be a number in [0, 1e6), got {w!r}")

@@ -221,7 +221,9 @@ def _train(
                 spec=loss_spec,
             )
             if config.teacher.enabled:
-                result = _with_teacher(result, flows_fw, [t.to(dev) for t in batch[4:]], config)
+                result = _with_teacher(
+                    result, flows_fw, [t.to(dev) for t in batch[4:]], config, loss_spec
+                )
             if teacher is not None:
                 result = _with_distill(
                     result, flows_fw, teacher, dbatch, g1b, occ1, sigma, config, dev
@@ -369,12 +371,21 @@ def _use_bf16(setting: str, dev: torch.device) -> bool:
     return dev.type == "cpu" and cpu_has_fast_bf16()
 
 
-def _with_teacher(result, flows_fw, targets, config: TrainConfig) -> _StepResult:
+def _with_teacher(result, flows_fw, targets, config: TrainConfig, spec: GridSpec) -> _StepResult:
     """The paper's objective plus ``teacher.weight`` x the multi-scale EPE to the label-free
-    teacher's flow, weighted by its confidence (:class:`TeacherTrainConfig`)."""
+    teacher's flow, weighted by its confidence, the label's movers ``teacher.mover_weight``
+    times (:class:`TeacherTrainConfig`); ``spec``: the training window's geometry."""
     from flowcore.losses.proxy import proxy_epe
+    from flowcore.teacher.weights import mover_weighted_confidence
 
     target, confidence = targets
+    confidence = mover_weighted_confidence(
+        target,
+        confidence,
+        spec,
+        mover_weight=config.teacher.mover_weight,
+        mover_cells=config.teacher.mover_cells,
+    )
     loss, epes = proxy_epe(
         flows_fw, target, confidence, config.loss.pyramid_weights, blocks="weighted"
     )

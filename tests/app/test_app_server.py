@@ -227,6 +227,10 @@ def test_bench_reports_switch_times_and_a_profile(monkeypatch):
     assert out["reference"]["uncached_ms"] == 150.0
     assert out["runtime"] == "pytorch-eager" and out["precision"] in ("fp32", "bf16")
     assert out["reference_runtime_flow"]["reference_ms"] > 0
+    # the network in stages: the first image waits for the forward flow only
+    assert out["reference_runtime_flow"]["served_forward_first_jump_ms"] > 0
+    assert out["step_uncached_first_image_ms"] > 0
+    assert out["profile_step_uncached_ms"]["inference_backward"] > 0
     assert set(out["playback"]) == {"fps_5", "fps_10"}
 
 
