@@ -33,10 +33,17 @@ from flowcore.model.flownetc import upsample_flow
 from flowcore.model.tiling import TileLayout
 
 
-def weights_version(model: torch.nn.Module) -> int:
+def weights_version(model: torch.nn.Module) -> int | None:
     """A number that changes whenever a parameter or buffer of ``model`` is written in place
-    (an optimiser step, ``load_state_dict``): the sum of their version counters."""
-    return sum(t._version for t in model.parameters()) + sum(t._version for t in model.buffers())
+    (an optimiser step, ``load_state_dict``): the sum of their version counters. None for
+    a model built under ``torch.inference_mode`` (its tensors keep no counter: then nothing
+    is cached for it)."""
+    try:
+        return sum(t._version for t in model.parameters()) + sum(
+            t._version for t in model.buffers()
+        )
+    except RuntimeError:
+        return None
 
 
 class Deferred:
@@ -94,7 +101,10 @@ class GridEncodings:
         precision: str,
         encode: Callable[[], dict],
     ) -> dict:
-        key = (id(grid_obj), id(model), weights_version(model), layout_key, precision)
+        version = weights_version(model)
+        if version is None:
+            return encode()
+        key = (id(grid_obj), id(model), version, layout_key, precision)
         with self._lock:
             hit = self._entries.get(key)
             if hit is not None and hit[0]() is grid_obj and hit[1]() is model:

@@ -175,3 +175,24 @@ def test_run_flow_defers_the_backward_flow_until_the_analysis():
     np.testing.assert_allclose(result.flow_bw, eager.flow_bw, atol=1e-4)
     np.testing.assert_allclose(result.flow_fw, eager.flow_fw, atol=1e-4)
     assert result.losses["total"] == pytest.approx(eager.losses["total"], rel=1e-3, abs=1e-5)
+
+
+def test_a_model_built_in_inference_mode_is_never_cached():
+    """Its tensors keep no version counter, so a change of its weights could not be seen."""
+    with torch.inference_mode():
+        p = _pipeline(None)
+    enc = GridEncodings()
+    g1, g2 = _Grid(), _Grid()
+    for _ in range(2):
+        StagedPair(
+            p.model,
+            _inputs(1),
+            _inputs(2),
+            tile=None,
+            overlap=16,
+            bf16=False,
+            encodings=enc,
+            grid_1=g1,
+            grid_2=g2,
+        )
+    assert enc.hits == 0 and len(enc._entries) == 0
