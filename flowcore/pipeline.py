@@ -253,9 +253,22 @@ class FlowPipeline:
         serving a network that can be split (graph runtimes take whole pairs)."""
         return can_stage(self.model) and self.runner().describe()["runtime"] == "pytorch-eager"
 
-    def _infer_staged(
-        self, x1: torch.Tensor, x2: torch.Tensor, g1: GridMap, g2: GridMap, defer: bool
+    def network_flows(
+        self,
+        x1: torch.Tensor,
+        x2: torch.Tensor,
+        grid_1: GridMap | None = None,
+        grid_2: GridMap | None = None,
+        *,
+        defer_backward: bool = False,
     ) -> tuple[torch.Tensor, Deferred]:
+        """The network's forward flow (1, 2, H, W) and its backward flow (a
+        :class:`Deferred`, computed now unless ``defer_backward``), in stages where
+        :meth:`staged` (``grid_1`` / ``grid_2``: the grids x1, x2 were made from, the keys
+        of the kept encodings), else :meth:`infer`."""
+        if not self.staged():
+            fw, bw = self.infer(x1, x2)
+            return fw, Deferred.ready(bw)
         staged = StagedPair(
             self.model,
             x1,
@@ -264,11 +277,13 @@ class FlowPipeline:
             overlap=self.tile_overlap_cells,
             bf16=self.bf16_autocast,
             encodings=self.encodings,
-            grid_1=g1,
-            grid_2=g2,
+            grid_1=grid_1,
+            grid_2=grid_2,
         )
         fw = staged.forward()
-        return fw, (Deferred(staged.backward) if defer else Deferred.ready(staged.backward()))
+        if defer_backward:
+            return fw, Deferred(staged.backward)
+        return fw, Deferred.ready(staged.backward())
 
     def run(
         self,
@@ -309,11 +324,8 @@ class FlowPipeline:
         x1, occ1 = self.tensors(g1)
         x2, occ2 = self.tensors(g2)
         t0 = time.perf_counter()
-        if flow_fn is None and self.staged():
-            fw, backward = self._infer_staged(x1, x2, g1, g2, defer_backward)
-        elif flow_fn is None:
-            fw, bw = self.infer(x1, x2)
-            backward = Deferred.ready(bw)
+        if flow_fn is None:
+            fw, backward = self.network_flows(x1, x2, g1, g2, defer_backward=defer_backward)
         else:
             fw, bw = flow_fn(PairInputs(frame_1, frame_2, g1, g2, x1, x2, self.spec))
             fw, backward = fw.to(x1), Deferred.ready(bw.to(x1))

@@ -155,7 +155,8 @@ def _pipeline_fn(pipeline: FlowPipeline) -> FlowFn:
     """A flow method that runs ``pipeline``'s network (tiles and runtime included)."""
 
     def fn(inputs):
-        return pipeline.infer(inputs.x1, inputs.x2)
+        fw, backward = pipeline.network_flows(inputs.x1, inputs.x2, inputs.grid_1, inputs.grid_2)
+        return fw, backward.get()
 
     return fn
 
