@@ -190,7 +190,13 @@ class FlowPipeline:
                     f"{path}: loss config in checkpoint is invalid: {exc}"
                 ) from None
         if "tile_cells" not in kwargs:
-            kwargs["tile_cells"] = default_tile_cells(extra.get("crop_cells"), model.total_stride)
+            # the tile chosen when the checkpoint was shipped, else the rule of thumb
+            shipped_tile = extra.get("tile_cells")
+            kwargs["tile_cells"] = (
+                int(shipped_tile)
+                if isinstance(shipped_tile, int) and shipped_tile > 0
+                else default_tile_cells(extra.get("crop_cells"), model.total_stride)
+            )
         return cls(model=model, model_config=ckpt.model_config, checkpoint_path=path, **kwargs)
 
     @classmethod

@@ -56,13 +56,19 @@ def default_checkpoint_info() -> dict:
 
 
 def ship_checkpoint(
-    run_dir: str | Path, *, checkpoint: str = "final.pt", dest_dir: Path = CHECKPOINT_DIR
+    run_dir: str | Path,
+    *,
+    checkpoint: str = "final.pt",
+    dest_dir: Path = CHECKPOINT_DIR,
+    tile_cells: int | None = None,
 ) -> Path:
     """Copy a training run's weights into the package as the default checkpoint.
 
     Writes ``default.pt`` (float16 weights, the model config and the run's loss config, no
     optimizer state) and ``default.json`` beside it: the sha256 of ``default.pt``, the
     run's full training config, the step reached and the source file. Both atomically.
+    ``tile_cells``: the inference tile chosen on validation, stored in the checkpoint
+    (``FlowPipeline.from_checkpoint`` uses it; None: the window + 16 rule).
     ``python -m flowcore.train.default RUN_DIR [CHECKPOINT]`` does the same.
     """
     from flowcore.train.checkpoint import load_model, save_checkpoint
@@ -84,15 +90,18 @@ def ship_checkpoint(
         step=ckpt.extra.get("step"),
         name=config.name,
         crop_cells=config.data.crop_cells,
+        **({"tile_cells": int(tile_cells)} if tile_cells else {}),
     )
     write_ship_record(out, src, ckpt.extra.get("step"), train_config_to_dict(config))
     return out
 
 
 if __name__ == "__main__":  # pragma: no cover - a maintainer's command
-    import sys
+    import argparse
 
-    args = sys.argv[1:]
-    if not 1 <= len(args) <= 2:
-        sys.exit("usage: python -m flowcore.train.default RUN_DIR [CHECKPOINT_NAME]")
-    print(ship_checkpoint(args[0], **({"checkpoint": args[1]} if len(args) == 2 else {})))
+    ap = argparse.ArgumentParser(prog="python -m flowcore.train.default")
+    ap.add_argument("run_dir")
+    ap.add_argument("checkpoint", nargs="?", default="final.pt")
+    ap.add_argument("--tile-cells", type=int, default=None)
+    a = ap.parse_args()
+    print(ship_checkpoint(a.run_dir, checkpoint=a.checkpoint, tile_cells=a.tile_cells))

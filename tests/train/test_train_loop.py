@@ -213,3 +213,7 @@ def test_ship_checkpoint_writes_half_weights_with_a_record(tmp_path, config):
     pipe = FlowPipeline.from_checkpoint(out)  # loads on CPU, float32 weights
     assert pipe.loss_config == config.loss
     assert next(pipe.model.parameters()).dtype == torch.float32
+    # the inference tile chosen on validation travels with the shipped weights
+    tiled = ship_checkpoint(run, dest_dir=tmp_path / "pkg2", tile_cells=64)
+    assert FlowPipeline.from_checkpoint(tiled).tile_cells == 64
+    assert FlowPipeline.from_checkpoint(tiled, tile_cells=None).tile_cells is None
