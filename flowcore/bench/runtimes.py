@@ -14,6 +14,11 @@ Variants (each where it can run here; a skipped one says why):
   and of the flow differences;
 - ``pytorch_fp32``: ``forward_pair`` (each grid through the encoder once), eager fp32;
 - ``pytorch_bf16``: the same under bf16 autocast (only where the CPU has bf16 units);
+- ``pytorch_fp32_forward_first``: the app's first image after a jump
+  (:mod:`flowcore.model.staged`): both grids encoded, the forward direction only;
+- ``pytorch_fp32_forward_step``: after a step forward, the first grid's features kept from
+  the previous pair: the second grid encoded, the forward direction only. For these two
+  the flow difference is the forward flow's (the backward one is not computed);
 - ``torch_compile_fp32``: ``torch.compile`` (inductor) of ``forward_pair``, with its
   compile time;
 - ``onnxruntime_fp32``, ``openvino_fp32``, ``openvino_bf16`` (bf16 units only): the
@@ -187,6 +192,21 @@ def _time_workload(
         fns["pytorch_bf16"] = lambda: TorchRunner(model, "bf16")(a, b)
     else:
         skipped["pytorch_bf16"] = "no bf16 units at this CPU capability"
+    if hasattr(model, "encode"):
+        with torch.inference_mode():
+            kept_a = model.encode(a)  # what a previous pair left (the step variant)
+
+        def forward_first():
+            with torch.inference_mode():
+                fa, fb = model.encode(a), model.encode(b)
+                return model.flows_from_features(fa, fb, a)[0], None
+
+        def forward_step():
+            with torch.inference_mode():
+                return model.flows_from_features(kept_a, model.encode(b), a)[0], None
+
+        fns["pytorch_fp32_forward_first"] = forward_first
+        fns["pytorch_fp32_forward_step"] = forward_step
     try:
         if not compile:
             raise _Skip("not asked for (bench model --only runtimes-no-compile)")
@@ -248,7 +268,11 @@ def _time_workload(
     else:
         skipped["openvino_int8"] = "openvino is not installed"
     ref = eager_reference()
-    diffs = {k: flow_difference(fn(), ref) for k, fn in fns.items()}
+
+    def difference(out):  # a forward-only variant is compared on its forward flow
+        return flow_difference((out[0], ref[1] if out[1] is None else out[1]), ref)
+
+    diffs = {k: difference(fn()) for k, fn in fns.items()}
     times = _interleaved(fns, repeats)
     ref_ms = times["eager_fp32_reference"]["median_ms"]
     ref_min = times["eager_fp32_reference"]["min_ms"]

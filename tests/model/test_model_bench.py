@@ -53,3 +53,24 @@ def test_fallback_warp_loss_vanishes_for_the_true_shift():
     fw[:, 0] = 1.0
     assert bench._warp_l1(g1, g2, [fw], [-fw]) < 1e-5
     assert bench._warp_l1(g1, g2, [fw * 0], [fw * 0]) > 0.1
+
+
+def test_runtime_table_times_the_staged_first_image_beside_the_reference():
+    """The forward-first variants (issue 19) run in the same table as the reference, and
+    their forward flow is the reference's."""
+    from flowcore.bench.runtimes import _time_workload
+    from flowcore.model import build_model
+
+    cfg = ModelConfig(width_mult=0.25, reduced_field=True)
+    torch.manual_seed(0)
+    model = build_model(cfg).eval()
+    with torch.no_grad():  # the untrained head predicts zero flow: give it some
+        for name, w in model.decoder.named_parameters():
+            if "predict" in name:
+                w.normal_(0.0, 0.05)
+    a, b = torch.rand(2, 5, 64, 64), torch.rand(2, 5, 64, 64)
+    out = _time_workload(model, cfg, a, b, 1, [], None, None, compile=False)
+    rows = out["rows"]
+    for k in ("pytorch_fp32_forward_first", "pytorch_fp32_forward_step"):
+        assert rows[k]["median_ms"] > 0 and rows[k]["ratio_reference_over_this_median"] > 0
+        assert rows[k]["flow_max_abs_diff_cells"] < 1e-4

@@ -1,0 +1,74 @@
+"""The networks' ego motion on the real KITTI scans of ``../shared/data`` against KISS-ICP
+(issue 16: "state what the teacher and student do on those scans").
+
+    python examples/real_scans_motion.py [CHECKPOINT ...] [--scans DIR] [--tile-cells N]
+
+The five real Velodyne scans have no poses, so the reference is KISS-ICP on each pair alone
+(:func:`flowcore.teacher.odometry.pair_motion`), which the teacher's motion check found
+within 0.012-0.034 m of the robust fit of the grids' DIS flow (docs/teacher.md). Per
+checkpoint ("default" = the shipped network) and pair: the network's fitted motion
+(the pipeline's rigid fit of its flow, as the app and eval compute it) against KISS-ICP's,
+as the translation difference in metres and the yaw difference in degrees.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from flowcore.frame import Frame
+from flowcore.pipeline import FlowPipeline
+from flowcore.teacher.odometry import pair_motion
+
+ROOT = Path(
+    os.environ.get("FLOWVIZ_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")
+)
+SCANS = ROOT / "kitti" / "raw_scans" / "velodyne_points" / "data"
+
+
+def yaw_deg(T: np.ndarray) -> float:
+    return float(np.degrees(np.arctan2(T[1, 0], T[0, 0])))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("checkpoints", nargs="*", default=["default"])
+    ap.add_argument("--scans", type=Path, default=SCANS)
+    ap.add_argument("--tile-cells", type=int, default=None, help="default: the checkpoint's")
+    args = ap.parse_args()
+    paths = sorted(args.scans.glob("*.bin"))
+    if len(paths) < 2:
+        print(f"real_scans_motion: fewer than two scans in {args.scans}", file=sys.stderr)
+        return 2
+    scans = [np.fromfile(p, np.float32).reshape(-1, 4) for p in paths]
+    frames = [Frame(i, s, None) for i, s in enumerate(scans)]
+    kiss = [pair_motion(scans[i][:, :3], scans[i + 1][:, :3]) for i in range(len(scans) - 1)]
+    print(
+        "| network | pair | KISS-ICP t (m), yaw (deg) | network t (m), yaw (deg) | |dt| m | |dyaw| deg |"
+    )
+    print("|---|---|---|---|---|---|")
+    for ck in args.checkpoints:
+        tile = {} if args.tile_cells is None else {"tile_cells": args.tile_cells or None}
+        pipe = FlowPipeline.from_checkpoint(None if ck == "default" else ck, **tile)
+        dts, dys = [], []
+        for i, T_kiss in enumerate(kiss):
+            T_net = pipe.run(frames[i], frames[i + 1]).T_2_from_1
+            dt = float(np.linalg.norm(T_net[:2, 3] - T_kiss[:2, 3]))
+            dy = abs(yaw_deg(T_net) - yaw_deg(T_kiss))
+            dts.append(dt)
+            dys.append(dy)
+            print(
+                f"| {Path(ck).name} | {i}-{i + 1} | {np.linalg.norm(T_kiss[:2, 3]):.3f}, "
+                f"{yaw_deg(T_kiss):.3f} | {np.linalg.norm(T_net[:2, 3]):.3f}, {yaw_deg(T_net):.3f} "
+                f"| {dt:.3f} | {dy:.3f} |"
+            )
+        print(f"| {Path(ck).name} | mean | | | {np.mean(dts):.3f} | {np.mean(dys):.3f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
