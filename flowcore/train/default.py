@@ -32,9 +32,12 @@ def sha256_of(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def write_ship_record(shipped: Path, source: Path, step, train_config: dict) -> Path:
+def write_ship_record(
+    shipped: Path, source: Path, step, train_config: dict, *, extra: dict | None = None
+) -> Path:
     """``<shipped stem>.json`` beside a shipped float16 checkpoint: its sha256, the source
-    file, the step reached and the run's full training config (atomic)."""
+    file, the step reached and the run's full training config, and ``extra`` (e.g. the
+    snapshots a weight average was made of), atomically."""
     from flowcore.fileio import atomic_write_text
 
     record = {
@@ -43,6 +46,7 @@ def write_ship_record(shipped: Path, source: Path, step, train_config: dict) -> 
         "step": step,
         "dtype": "float16",
         "train_config": train_config,
+        **(extra or {}),
     }
     path = shipped.with_suffix(".json")
     atomic_write_text(path, json.dumps(record, indent=2) + "\n")
@@ -92,7 +96,12 @@ def ship_checkpoint(
         crop_cells=config.data.crop_cells,
         **({"tile_cells": int(tile_cells)} if tile_cells else {}),
     )
-    write_ship_record(out, src, ckpt.extra.get("step"), train_config_to_dict(config))
+    record_extra = {k: ckpt.extra[k] for k in ("averaged_from",) if k in ckpt.extra}
+    if tile_cells:
+        record_extra["tile_cells"] = int(tile_cells)
+    write_ship_record(
+        out, src, ckpt.extra.get("step"), train_config_to_dict(config), extra=record_extra
+    )
     return out
 
 
