@@ -379,16 +379,14 @@ def _with_teacher(result, flows_fw, targets, config: TrainConfig, spec: GridSpec
     from flowcore.teacher.weights import mover_weighted_confidence
 
     target, confidence = targets
-    confidence = mover_weighted_confidence(
+    weight = mover_weighted_confidence(
         target,
         confidence,
         spec,
         mover_weight=config.teacher.mover_weight,
         mover_cells=config.teacher.mover_cells,
     )
-    loss, epes = proxy_epe(
-        flows_fw, target, confidence, config.loss.pyramid_weights, blocks="weighted"
-    )
+    loss, epes = proxy_epe(flows_fw, target, weight, config.loss.pyramid_weights, blocks="weighted")
     terms = {
         **result.terms,
         "teacher": loss.detach(),

@@ -157,7 +157,9 @@ def test_training_with_the_teacher_logs_its_terms_and_follows_its_odometry(tmp_p
     from flowcore.train.loop import train
 
     cfg = load_train_config(Path(__file__).parents[1] / "train" / "tiny.yaml")
-    cfg = dataclasses.replace(cfg, teacher=TeacherTrainConfig(enabled=True, margin_cells=8))
+    # the movers weighted too (teacher.mover_weight), as default_cpu_teacher_160_movers does
+    teacher = TeacherTrainConfig(enabled=True, margin_cells=8, mover_weight=5.0)
+    cfg = dataclasses.replace(cfg, teacher=teacher)
     src = PairSource(
         cfg.data, cfg.grid, augment=cfg.augment, teacher=cfg.teacher, sequences=[ToySequence(6)]
     )
