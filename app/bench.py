@@ -256,9 +256,13 @@ def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
     def forward_first(a, b, *, grid_1_encoded: bool) -> float:
         """ms to the forward flow alone, as the app's first image gets it (the backward
         direction is deferred to the analysis)."""
-        encodings, g1, g2 = GridEncodings(), _Grid(), _Grid()
-        stage = dict(tile=pipeline.tile_cells, overlap=pipeline.tile_overlap_cells)
-        stage.update(bf16=pipeline.bf16_autocast, encodings=encodings)
+        g1, g2 = _Grid(), _Grid()
+        stage = {
+            "tile": pipeline.tile_cells,
+            "overlap": pipeline.tile_overlap_cells,
+            "bf16": pipeline.bf16_autocast,
+            "encodings": GridEncodings(),  # fresh: nothing kept from another pair
+        }
         if grid_1_encoded:  # stepping forward: frame i was the previous pair's frame 2
             StagedPair(model, b, a, grid_1=_Grid(), grid_2=g1, **stage)
         t = time.perf_counter()

@@ -342,9 +342,8 @@ class FlowPipeline:
         """The second half of :meth:`run`: losses, rigid fit, masks, boxes, metrics."""
         f = flow
         deferred = not f.backward.done
-        t0 = time.perf_counter()
-        bw = f.bw  # the network's backward direction, if it was deferred
-        t_bw = {"inference_backward": _ms(t0)} if deferred else {}
+        bw = f.bw  # the network's backward direction, computed now if it was deferred
+        t_bw = {"inference_backward": f.backward.elapsed_ms} if deferred else {}
         t0 = time.perf_counter()
         result = self._analyse(
             f.frame_1, f.frame_2, f.grid_1, f.grid_2, f.x1, f.x2, f.occ1, f.occ2, f.fw, bw

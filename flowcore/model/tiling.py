@@ -49,16 +49,14 @@ def blend_ramp(tile: int, overlap: int, *, dtype=torch.float32) -> torch.Tensor:
 
 def tile_origins(h: int, w: int, tile: int, overlap: int) -> list[tuple[int, int]]:
     """(row, col) of every tile of an (h, w) grid, row-major; tiles are min(tile, h) x
-    min(tile, w) cells (the layout :func:`tiled_flow` uses)."""
-    th, tw = min(tile, h), min(tile, w)
-    overlap = min(overlap, th - 1, tw - 1)
-    return [(r, c) for r in tile_starts(h, th, overlap) for c in tile_starts(w, tw, overlap)]
+    min(tile, w) cells (the layout :func:`tiled_flow` uses, :class:`TileLayout`)."""
+    return list(TileLayout.of(h, w, tile, overlap).origins)
 
 
 def split_tiles(x: torch.Tensor, tile: int, overlap: int = 16) -> torch.Tensor:
     """(B, C, H, W) -> (n * B, C, th, tw): the tiles of :func:`tile_origins`, tile-major."""
     h, w = x.shape[-2:]
-    return _cut(x, tile_origins(h, w, tile, overlap), min(tile, h), min(tile, w))
+    return TileLayout.of(h, w, tile, overlap).cut(x)
 
 
 def _cut(x: torch.Tensor, origins: list[tuple[int, int]], th: int, tw: int) -> torch.Tensor:
@@ -105,9 +103,7 @@ def tiled_pair_flow(
             f"x1, x2 must be equal (B, C, H, W), got {tuple(x1.shape)}, {tuple(x2.shape)}"
         )
     b, _, h, w = x1.shape
-    if h <= tile and w <= tile:
-        return pair_fn(x1, x2)
-    layout = TileLayout.of(h, w, tile, overlap)
+    layout = TileLayout.of(h, w, tile, overlap)  # one tile: the grid itself, no blending
     fw, bw = pair_fn(layout.cut(x1), layout.cut(x2))  # (n * B, 2, th, tw) each
     return layout.blend(fw, b), layout.blend(bw, b)
 

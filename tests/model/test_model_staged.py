@@ -39,12 +39,19 @@ class _Grid:
     """Stands in for a GridMap: the cache keys on the object, weakly."""
 
 
+def _staged(p, x1, x2, tile, enc=None, g1=None, g2=None) -> StagedPair:
+    """A :class:`StagedPair` of ``p``'s model, fp32, overlap 16, keyed on g1, g2 in ``enc``."""
+    return StagedPair(
+        p.model, x1, x2, tile=tile, overlap=16, bf16=False, encodings=enc, grid_1=g1, grid_2=g2
+    )
+
+
 @pytest.mark.parametrize("tile", [None, 64])
 def test_staged_flows_equal_the_whole_pair_call(tile):
     p = _pipeline(tile)
     x1, x2 = _inputs(1), _inputs(2)
     fw0, bw0 = p.infer(x1, x2)
-    staged = StagedPair(p.model, x1, x2, tile=tile, overlap=16, bf16=False)
+    staged = _staged(p, x1, x2, tile)
     fw, bw = staged.forward(), staged.backward()
     assert fw.shape == bw.shape == (1, 2, 96, 96)
     # the same kernels on a different batch: equal up to float32 rounding
@@ -57,31 +64,11 @@ def test_a_grid_seen_again_is_not_encoded_again():
     enc = GridEncodings(capacity=4)
     g = [_Grid() for _ in range(3)]
     x = [_inputs(k) for k in range(3)]
-    StagedPair(
-        p.model,
-        x[0],
-        x[1],
-        tile=64,
-        overlap=16,
-        bf16=False,
-        encodings=enc,
-        grid_1=g[0],
-        grid_2=g[1],
-    )
+    _staged(p, x[0], x[1], 64, enc, g[0], g[1])
     assert (enc.hits, enc.misses) == (0, 2)
-    s = StagedPair(
-        p.model,
-        x[1],
-        x[2],
-        tile=64,
-        overlap=16,
-        bf16=False,
-        encodings=enc,
-        grid_1=g[1],
-        grid_2=g[2],
-    )
+    s = _staged(p, x[1], x[2], 64, enc, g[1], g[2])
     assert (enc.hits, enc.misses) == (1, 3)
-    fresh = StagedPair(p.model, x[1], x[2], tile=64, overlap=16, bf16=False)
+    fresh = _staged(p, x[1], x[2], 64)
     assert torch.equal(s.forward(), fresh.forward())
 
 
@@ -90,22 +77,16 @@ def test_changed_weights_or_another_grid_object_are_encoded_afresh():
     enc = GridEncodings(capacity=4)
     g1, g2 = _Grid(), _Grid()
     x1, x2 = _inputs(1), _inputs(2)
-    before = StagedPair(
-        p.model, x1, x2, tile=64, overlap=16, bf16=False, encodings=enc, grid_1=g1, grid_2=g2
-    ).forward()
+    before = _staged(p, x1, x2, 64, enc, g1, g2).forward()
     v = weights_version(p.model)
     with torch.no_grad():
         next(p.model.parameters()).mul_(1.5)  # what an optimiser step does: in place
     assert weights_version(p.model) != v
-    after = StagedPair(
-        p.model, x1, x2, tile=64, overlap=16, bf16=False, encodings=enc, grid_1=g1, grid_2=g2
-    ).forward()
+    after = _staged(p, x1, x2, 64, enc, g1, g2).forward()
     assert enc.hits == 0 and enc.misses == 4
     assert not torch.allclose(before, after)
     # the same frame gridded again is a new object: never confused with the old one
-    StagedPair(
-        p.model, x1, x2, tile=64, overlap=16, bf16=False, encodings=enc, grid_1=_Grid(), grid_2=g2
-    )
+    _staged(p, x1, x2, 64, enc, _Grid(), g2)
     assert enc.hits == 1 and enc.misses == 5
 
 
@@ -114,30 +95,10 @@ def test_encodings_keep_at_most_capacity_and_drop_dead_grids():
     enc = GridEncodings(capacity=2)
     grids = [_Grid() for _ in range(4)]
     for k in range(3):
-        StagedPair(
-            p.model,
-            _inputs(k),
-            _inputs(k + 1),
-            tile=None,
-            overlap=16,
-            bf16=False,
-            encodings=enc,
-            grid_1=grids[k],
-            grid_2=grids[k + 1],
-        )
+        _staged(p, _inputs(k), _inputs(k + 1), None, enc, grids[k], grids[k + 1])
     assert len(enc._entries) <= 2
     del grids
-    StagedPair(
-        p.model,
-        _inputs(0),
-        _inputs(1),
-        tile=None,
-        overlap=16,
-        bf16=False,
-        encodings=enc,
-        grid_1=_Grid(),
-        grid_2=_Grid(),
-    )
+    _staged(p, _inputs(0), _inputs(1), None, enc, _Grid(), _Grid())
     assert len(enc._entries) <= 2
 
 
@@ -184,15 +145,5 @@ def test_a_model_built_in_inference_mode_is_never_cached():
     enc = GridEncodings()
     g1, g2 = _Grid(), _Grid()
     for _ in range(2):
-        StagedPair(
-            p.model,
-            _inputs(1),
-            _inputs(2),
-            tile=None,
-            overlap=16,
-            bf16=False,
-            encodings=enc,
-            grid_1=g1,
-            grid_2=g2,
-        )
+        _staged(p, _inputs(1), _inputs(2), None, enc, g1, g2)
     assert enc.hits == 0 and len(enc._entries) == 0
