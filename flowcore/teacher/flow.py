@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from flowcore.teacher.register import register_cluster
+
 
 @dataclass(frozen=True)
 class TeacherConfig:
@@ -47,9 +49,14 @@ class TeacherConfig:
     # consistent; DIS's backward flow is often wrong on a car that moves with the ego)
     evidence: str = "warp"
     warp_tol_m: float = 0.15
-    # a mover's flow: "median" (one translation for the cluster) or "dis" (the classical
-    # flow on its evidence cells, the median elsewhere in it)
+    # a mover's flow: "median" (one translation for the cluster), "dis" (the classical
+    # flow on its evidence cells, the median elsewhere in it) or "search" (the cluster
+    # registered on its own, flowcore.teacher.register: one translation found by scoring
+    # every shift within search_radius_cells; it moves when that explains the heights
+    # better than the ego motion by search_margin, and is not ambiguous)
     mover_flow: str = "dis"
+    search_radius_cells: int = 12
+    search_margin: float = 0.8
     grow_cells: int = 1
     # a mover claims the small tall objects it touches (at most 3x its size, or 150 cells)
     claim_objects: bool = False
@@ -68,6 +75,7 @@ class TeacherConfig:
             "fb_alpha1",
             "fb_alpha2",
             "warp_tol_m",
+            "search_margin",
         ):
             v = getattr(self, name)
             if (
@@ -80,8 +88,17 @@ class TeacherConfig:
         for name in ("unexplained", "claim_objects", "doubt_tall_residual"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"teacher.{name} must be a bool, got {getattr(self, name)!r}")
-        if self.mover_flow not in ("median", "dis"):
-            raise ValueError(f"teacher.mover_flow must be median or dis, got {self.mover_flow!r}")
+        if self.mover_flow not in ("median", "dis", "search"):
+            raise ValueError(
+                f"teacher.mover_flow must be median, dis or search, got {self.mover_flow!r}"
+            )
+        r = self.search_radius_cells
+        if isinstance(r, bool) or not isinstance(r, int) or not (1 <= r <= 40):
+            raise ValueError(f"teacher.search_radius_cells must be an int in [1, 40], got {r!r}")
+        if not (0.0 < self.search_margin <= 1.0):
+            raise ValueError(
+                f"teacher.search_margin must be in (0, 1], got {self.search_margin!r}"
+            )
         g = self.grow_cells
         if isinstance(g, bool) or not isinstance(g, int) or not (0 <= g <= 8):
             raise ValueError(f"teacher.grow_cells must be an int in [0, 8], got {g!r}")
@@ -155,6 +172,23 @@ def warp_error(image_a: np.ndarray, image_b: np.ndarray, flow_ab: np.ndarray) ->
     return best
 
 
+def _claim(labels, objects_lab, object_sizes, sl, inside, k: int, size: int):
+    """Cluster ``k`` (``inside`` its cells within slice ``sl``) grown by the small tall
+    objects it touches (at most 3x its size, or 150 cells): the (slice, mask) covering
+    both. ``labels``: the clusters; ``objects_lab``: the tall objects, sizes
+    ``object_sizes``."""
+    touched = np.unique(objects_lab[sl][inside])
+    touched = touched[touched > 0]
+    small = touched[object_sizes[touched] <= max(3 * int(size), 150)]
+    if not small.size:
+        return sl, inside
+    rr, cc = np.nonzero(np.isin(objects_lab, small))
+    r0, r1 = min(sl[0].start, rr.min()), max(sl[0].stop, rr.max() + 1)
+    c0, c1 = min(sl[1].start, cc.min()), max(sl[1].stop, cc.max() + 1)
+    sl = (slice(r0, r1), slice(c0, c1))
+    return sl, (labels[sl] == k) | np.isin(objects_lab[sl], small)
+
+
 def teacher_flow(
     image_a: np.ndarray,
     image_b: np.ndarray,
@@ -178,6 +212,7 @@ def teacher_flow(
     from flowcore.eval.baselines import MAX_HEIGHT_RANGE_M
 
     occ_a, occ_b = image_a > 0, image_b > 0
+    tol_u8 = config.warp_tol_m / MAX_HEIGHT_RANGE_M * 255.0
     cut_u8 = config.height_cut_m / MAX_HEIGHT_RANGE_M * 255.0
     tall = occ_a & (image_a > cut_u8)
     ego = ego_ab.astype(np.float32)
@@ -222,31 +257,44 @@ def teacher_flow(
                 continue
             inside = labels[sl] == k
             use = inside & consistent[sl]
-            if use.sum() < max(3, config.min_cluster_cells // 4):
-                continue
-            med = np.median(residual[:, sl[0], sl[1]][:, use], axis=1)
+            agree_search = None
+            claimed = False
+            if config.mover_flow == "search":
+                if config.claim_objects:  # register the whole small object it lies on
+                    sl, inside = _claim(labels, objects_lab, object_sizes, sl, inside, k, sizes[k])
+                    claimed = True
+                rr, cc = np.nonzero(inside)
+                rr, cc = rr + sl[0].start, cc + sl[1].start
+                fit = register_cluster(
+                    image_a, image_b, rr, cc, ego[:, rr, cc],
+                    radius=config.search_radius_cells, tol_u8=tol_u8,
+                )  # fmt: skip
+                med, agree_search = fit.shift, fit.agree
+                if fit.ambiguous or fit.cost > config.search_margin * fit.cost_ego:
+                    if np.hypot(*med) < config.move_cells:
+                        conf[sl][inside & ~cand[sl]] = 1.0  # the ego motion is as good
+                    continue  # moved, but not clearly: no label
+            else:
+                if use.sum() < max(3, config.min_cluster_cells // 4):
+                    continue
+                med = np.median(residual[:, sl[0], sl[1]][:, use], axis=1)
             if np.hypot(*med) < config.move_cells:
                 # a cluster that does not move is static after all
                 conf[sl][inside & ~cand[sl]] = 1.0
                 continue
             n_movers += 1
-            if config.claim_objects:
-                touched = np.unique(objects_lab[sl][inside])
-                touched = touched[touched > 0]
-                small = touched[object_sizes[touched] <= max(3 * int(sizes[k]), 150)]
-                if small.size:
-                    rr, cc = np.nonzero(np.isin(objects_lab, small))
-                    r0, r1 = min(sl[0].start, rr.min()), max(sl[0].stop, rr.max() + 1)
-                    c0, c1 = min(sl[1].start, cc.min()), max(sl[1].stop, cc.max() + 1)
-                    sl = (slice(r0, r1), slice(c0, c1))
-                    inside = (labels[sl] == k) | np.isin(objects_lab[sl], small)
-                    use = inside & consistent[sl]
+            if config.claim_objects and not claimed:
+                sl, inside = _claim(labels, objects_lab, object_sizes, sl, inside, k, sizes[k])
+                use = inside & consistent[sl]
             target = ego[:, sl[0], sl[1]] + med[:, None, None]
             if config.mover_flow == "dis":
                 target = np.where(use, dis_ab[:, sl[0], sl[1]], target)
             flow[:, sl[0], sl[1]] = np.where(inside, target, flow[:, sl[0], sl[1]])
-            err = np.sqrt(np.square(dis_ab[:, sl[0], sl[1]] - target).sum(0))
-            agree = float((err[use] < config.agree_cells).mean())
+            if agree_search is not None:
+                agree = agree_search
+            else:
+                err = np.sqrt(np.square(dis_ab[:, sl[0], sl[1]] - target).sum(0))
+                agree = float((err[use] < config.agree_cells).mean())
             conf[sl][inside] = agree
             moving[sl][inside] = True
     return TeacherLabels(flow.astype(np.float32), conf, moving, n_movers)
