@@ -96,9 +96,7 @@ class TeacherConfig:
         if isinstance(r, bool) or not isinstance(r, int) or not (1 <= r <= 40):
             raise ValueError(f"teacher.search_radius_cells must be an int in [1, 40], got {r!r}")
         if not (0.0 < self.search_margin <= 1.0):
-            raise ValueError(
-                f"teacher.search_margin must be in (0, 1], got {self.search_margin!r}"
-            )
+            raise ValueError(f"teacher.search_margin must be in (0, 1], got {self.search_margin!r}")
         g = self.grow_cells
         if isinstance(g, bool) or not isinstance(g, int) or not (0 <= g <= 8):
             raise ValueError(f"teacher.grow_cells must be an int in [0, 8], got {g!r}")

@@ -85,8 +85,16 @@ def register_cluster(
     grid = cost.reshape(n, n)
     best = int(np.argmin(cost))
     br, bc = divmod(best, n)
-    sub_r = _parabola_offset(grid[br - 1, bc], grid[br, bc], grid[br + 1, bc]) if 0 < br < n - 1 else 0.0
-    sub_c = _parabola_offset(grid[br, bc - 1], grid[br, bc], grid[br, bc + 1]) if 0 < bc < n - 1 else 0.0
+    sub_r = (
+        _parabola_offset(grid[br - 1, bc], grid[br, bc], grid[br + 1, bc])
+        if 0 < br < n - 1
+        else 0.0
+    )
+    sub_c = (
+        _parabola_offset(grid[br, bc - 1], grid[br, bc], grid[br, bc + 1])
+        if 0 < bc < n - 1
+        else 0.0
+    )
     shift = np.array([offs[bc] + sub_c, offs[br] + sub_r], np.float32)
     far = (np.abs(d_col - offs[bc]) > 2) | (np.abs(d_row - offs[br]) > 2)
     c_best = float(cost[best])
