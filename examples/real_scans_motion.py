@@ -2,6 +2,7 @@
 (issue 16: "state what the teacher and student do on those scans").
 
     python examples/real_scans_motion.py [CHECKPOINT ...] [--scans DIR] [--tile-cells N]
+    python examples/real_scans_motion.py --teacher [--scans DIR]
 
 The five real Velodyne scans have no poses, so the reference is KISS-ICP on each pair alone
 (:func:`flowcore.teacher.odometry.pair_motion`), which the teacher's motion check found
@@ -9,6 +10,12 @@ within 0.012-0.034 m of the robust fit of the grids' DIS flow (docs/teacher.md).
 checkpoint ("default" = the shipped network) and pair: the network's fitted motion
 (the pipeline's rigid fit of its flow, as the app and eval compute it) against KISS-ICP's,
 as the translation difference in metres and the yaw difference in degrees.
+
+``--teacher``: what the teacher labels on each pair instead, with DIS's movers (the default
+labels) and with the movers registered on their own (``mover_flow: search``, the t8
+labels): its movers, the share of occupied cells it calls moving, and the share it labels
+with confidence. The scans hold no ground truth; a drive this slow shows whether the
+labels invent motion.
 """
 
 from __future__ import annotations
@@ -39,6 +46,7 @@ def main() -> int:
     ap.add_argument("checkpoints", nargs="*", default=["default"])
     ap.add_argument("--scans", type=Path, default=SCANS)
     ap.add_argument("--tile-cells", type=int, default=None, help="default: the checkpoint's")
+    ap.add_argument("--teacher", action="store_true", help="the teacher's labels instead")
     args = ap.parse_args()
     paths = sorted(args.scans.glob("*.bin"))
     if len(paths) < 2:
@@ -47,6 +55,8 @@ def main() -> int:
     scans = [np.fromfile(p, np.float32).reshape(-1, 4) for p in paths]
     frames = [Frame(i, s, None) for i, s in enumerate(scans)]
     kiss = [pair_motion(scans[i][:, :3], scans[i + 1][:, :3]) for i in range(len(scans) - 1)]
+    if args.teacher:
+        return teacher_table(frames, kiss)
     print(
         "| network | pair | KISS-ICP t (m), yaw (deg) | network t (m), yaw (deg) | |dt| m | |dyaw| deg |"
     )
@@ -67,6 +77,36 @@ def main() -> int:
                 f"| {dt:.3f} | {dy:.3f} |"
             )
         print(f"| {Path(ck).name} | mean | | | {np.mean(dts):.3f} | {np.mean(dys):.3f} |")
+    return 0
+
+
+def teacher_table(frames: list[Frame], kiss: list[np.ndarray]) -> int:
+    """The teacher's labels per pair, for the default labels and the search labels."""
+    from dataclasses import replace
+
+    from flowcore.eval.baselines import layer_image_u8
+    from flowcore.teacher import pair_teacher
+    from flowcore.teacher.flow import TeacherConfig
+
+    configs = {
+        "dis movers (default)": TeacherConfig(),
+        "search (t8)": replace(
+            TeacherConfig(), mover_flow="search", claim_objects=True, grow_cells=3
+        ),
+    }
+    pipe = FlowPipeline.from_checkpoint(None)
+    print("| labels | pair | movers | moving cells % of occupied | confident % of occupied |")
+    print("|---|---|---|---|---|")
+    for name, cfg in configs.items():
+        for i, T_kiss in enumerate(kiss):
+            g1, g2 = pipe.grids(frames[i]), pipe.grids(frames[i + 1])
+            im1 = layer_image_u8(g1)
+            fw, _ = pair_teacher(im1, layer_image_u8(g2), T_kiss, pipe.spec, cfg)
+            occ = im1 > 0
+            print(
+                f"| {name} | {i}-{i + 1} | {fw.n_movers} | {100 * fw.moving[occ].mean():.2f} "
+                f"| {100 * (fw.confidence[occ] > 0).mean():.1f} |"
+            )
     return 0
 
 
