@@ -220,10 +220,17 @@ def _run_server(*, repeats: int, seq: str, with_viewer: bool, playback_s: float)
         services.close()
 
 
+# The tiles of the network shipped until 2026-12-23 (3 x 3 of 160 cells on the 400-cell
+# grid): the reference call runs on them whatever the checkpoint's own tile, so that a
+# tile chosen on validation shows in the ratio too.
+PREVIOUS_TILE_CELLS = 160
+
+
 def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
     """The flow of the same pairs (grids made beforehand) on the served runtime and on
     PyTorch eager fp32 with the previous shipped call (both directions as a batch of two
-    through the encoder), interleaved: the ratio of the runtime choice alone."""
+    through the encoder, on :data:`PREVIOUS_TILE_CELLS` tiles), interleaved: the ratio of
+    the runtime, tile and staging choices."""
     import torch
 
     from flowcore.losses import upsample_flow
@@ -243,11 +250,8 @@ def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
             with torch.inference_mode():
                 return upsample_flow(model(x, y)[0].float(), x.shape[-2:])
 
-        if pipeline.tile_cells is None:
-            f = flow_fn(torch.cat([a, b]), torch.cat([b, a]))
-            return f[:1], f[1:]
         return tiled_flow(
-            flow_fn, a, b, tile=pipeline.tile_cells, overlap=pipeline.tile_overlap_cells
+            flow_fn, a, b, tile=PREVIOUS_TILE_CELLS, overlap=pipeline.tile_overlap_cells
         )
 
     class _Grid:  # a key for the encodings (the app keys them on its GridMap objects)
@@ -281,7 +285,9 @@ def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
             jump.append(forward_first(a, b, grid_1_encoded=False))
             step.append(forward_first(a, b, grid_1_encoded=True))
     out = {
-        "name": "PyTorch eager fp32, model(cat(a, b), cat(b, a)) on the same tiles",
+        "name": "PyTorch eager fp32, model(cat(a, b), cat(b, a)) on the previous tiles",
+        "reference_tile_cells": PREVIOUS_TILE_CELLS,
+        "served_tile_cells": pipeline.tile_cells,
         "served_ms": _median(served),
         "reference_ms": _median(ref),
         "ratio_reference_over_served": round(_median(ref) / _median(served), 2),

@@ -49,6 +49,8 @@ from flowcore.model.runtime import (
 from flowcore.model.tiling import split_tiles
 
 CALIBRATION_SEQUENCE = "08"
+# the tiles of the network shipped until 2026-12-23 (3 x 3 of 160 on the 400-cell grid)
+PREVIOUS_TILE_CELLS = 160
 
 
 class _Skip(Exception):
@@ -157,6 +159,9 @@ def time_runtimes(*, repeats: int = 5, calibration_pairs: int = 8, compile: bool
         "reference": "eager_fp32_reference",
         "workloads": {},
     }
+    if tile != PREVIOUS_TILE_CELLS and hasattr(model, "encode"):
+        _log(f"the checkpoint's {tile}-cell tiles against the previous {PREVIOUS_TILE_CELLS}")
+        out["tile_choice"] = _tile_choice(model, x1, x2, tile, ov, repeats)
     for wname, (a, b) in workloads.items():
         _log(f"runtimes on {wname} {tuple(a.shape)}")
         out["workloads"][wname] = _time_workload(
@@ -171,6 +176,57 @@ def time_runtimes(*, repeats: int = 5, calibration_pairs: int = 8, compile: bool
             compile=compile,
         )
     return out
+
+
+def _tile_choice(model, x1, x2, tile: int, overlap: int, repeats: int) -> dict:
+    """The checkpoint's tiles against :data:`PREVIOUS_TILE_CELLS` ones, PyTorch eager fp32,
+    interleaved: the previous shipped call on the previous tiles (the reference), and the
+    app's forward-first calls on each (after a jump: both grids encoded; after a step:
+    the first grid's features kept). The flows differ by the tiling itself; its accuracy
+    is ``flowviz eval --tile-cells``'s to say, not a runtime's."""
+    old = (
+        split_tiles(x1, PREVIOUS_TILE_CELLS, overlap),
+        split_tiles(x2, PREVIOUS_TILE_CELLS, overlap),
+    )
+    new = (split_tiles(x1, tile, overlap), split_tiles(x2, tile, overlap))
+    with torch.inference_mode():
+        kept = {"previous": model.encode(old[0]), "checkpoint": model.encode(new[0])}
+
+    def reference():
+        a, b = old
+        with torch.inference_mode():
+            return model(torch.cat([a, b]), torch.cat([b, a]))
+
+    def first(a, b):
+        with torch.inference_mode():
+            return model.flows_from_features(model.encode(a), model.encode(b), a)
+
+    def step(which, a, b):
+        with torch.inference_mode():
+            return model.flows_from_features(kept[which], model.encode(b), a)
+
+    fns = {
+        "previous_tiles_eager_fp32_reference": reference,
+        "previous_tiles_forward_first_jump": lambda: first(*old),
+        "previous_tiles_forward_first_step": lambda: step("previous", *old),
+        "tiles_forward_first_jump": lambda: first(*new),
+        "tiles_forward_first_step": lambda: step("checkpoint", *new),
+    }
+    times = _interleaved(fns, repeats)
+    ref = times["previous_tiles_eager_fp32_reference"]["median_ms"]
+    return {
+        "tile_cells": tile,
+        "previous_tile_cells": PREVIOUS_TILE_CELLS,
+        "tiles": {"checkpoint": len(new[0]), "previous": len(old[0])},
+        "cells": {
+            "checkpoint": int(new[0][0, 0].numel() * len(new[0])),
+            "previous": int(old[0][0, 0].numel() * len(old[0])),
+        },
+        "rows": {
+            k: {**t, "ratio_reference_over_this_median": round(ref / t["median_ms"], 2)}
+            for k, t in times.items()
+        },
+    }
 
 
 def _time_workload(

@@ -74,3 +74,23 @@ def test_runtime_table_times_the_staged_first_image_beside_the_reference():
     for k in ("pytorch_fp32_forward_first", "pytorch_fp32_forward_step"):
         assert rows[k]["median_ms"] > 0 and rows[k]["ratio_reference_over_this_median"] > 0
         assert rows[k]["flow_max_abs_diff_cells"] < 1e-4
+
+
+def test_tile_choice_times_the_checkpoints_tiles_beside_the_previous_ones():
+    """A checkpoint shipped with another tile is timed against the previous 160-cell tiles
+    in the same run: 2 x 2 tiles of 208 on a 400-cell grid against 3 x 3 of 160."""
+    from flowcore.bench.runtimes import PREVIOUS_TILE_CELLS, _tile_choice
+    from flowcore.model import build_model
+
+    cfg = ModelConfig(width_mult=0.25, reduced_field=True)
+    torch.manual_seed(0)
+    model = build_model(cfg).eval()
+    x1, x2 = torch.rand(1, 5, 400, 400), torch.rand(1, 5, 400, 400)
+    out = _tile_choice(model, x1, x2, 208, 16, 1)
+    assert out["previous_tile_cells"] == PREVIOUS_TILE_CELLS == 160
+    assert out["tiles"] == {"checkpoint": 4, "previous": 9}
+    assert out["cells"] == {"checkpoint": 4 * 208 * 208, "previous": 9 * 160 * 160}
+    rows = out["rows"]
+    assert rows["previous_tiles_eager_fp32_reference"]["ratio_reference_over_this_median"] == 1.0
+    for k in ("tiles_forward_first_jump", "tiles_forward_first_step"):
+        assert rows[k]["median_ms"] > 0
