@@ -82,18 +82,10 @@ def main() -> int:
 
 def teacher_table(frames: list[Frame], kiss: list[np.ndarray]) -> int:
     """The teacher's labels per pair, for the default labels and the search labels."""
-    from dataclasses import replace
-
     from flowcore.eval.baselines import layer_image_u8
-    from flowcore.teacher import pair_teacher
-    from flowcore.teacher.flow import TeacherConfig
+    from flowcore.teacher import SEARCH_LABELS, TeacherConfig, pair_teacher
 
-    configs = {
-        "dis movers (default)": TeacherConfig(),
-        "search (t8)": replace(
-            TeacherConfig(), mover_flow="search", claim_objects=True, grow_cells=3
-        ),
-    }
+    configs = {"dis movers (default)": TeacherConfig(), "search (t8)": SEARCH_LABELS}
     pipe = FlowPipeline.from_checkpoint(None)
     print("| labels | pair | movers | moving cells % of occupied | confident % of occupied |")
     print("|---|---|---|---|---|")

@@ -69,7 +69,10 @@ def evaluate(
             }
         )
         if teacher and _has_kiss_icp():
+            from flowcore.teacher import SEARCH_LABELS
+
             methods["teacher"] = _teacher_fn(seq, frames)
+            methods["teacher_search"] = _teacher_fn(seq, frames, SEARCH_LABELS)
     if reference is not None:
         methods["model_reference"] = _pipeline_fn(reference)
     flow_diff = {"max": 0.0, "sum": 0.0, "n": 0}
@@ -168,12 +171,14 @@ def _has_kiss_icp() -> bool:
     return importlib.util.find_spec("kiss_icp") is not None
 
 
-def _teacher_fn(seq: Sequence, frames: range) -> FlowFn:
-    """The label-free teacher (:mod:`flowcore.teacher`) as a flow method; its KISS-ICP
-    registration over ``frames`` runs once here (cached), its time per pair is the labels'."""
-    from flowcore.teacher import teacher_flow_fn
+def _teacher_fn(seq: Sequence, frames: range, labels=None) -> FlowFn:
+    """The label-free teacher (:mod:`flowcore.teacher`; ``labels``: its
+    :class:`~flowcore.teacher.TeacherConfig`, default the defaults) as a flow method; its
+    KISS-ICP registration over ``frames`` runs once (cached), its time per pair is the
+    labels'."""
+    from flowcore.teacher import TeacherConfig, teacher_flow_fn
 
-    return teacher_flow_fn(seq, frames)
+    return teacher_flow_fn(seq, frames, labels if labels is not None else TeacherConfig())
 
 
 def _ground_truth_notes(seq: Sequence, frames: range, rows: list[dict]) -> list[str]:

@@ -4,7 +4,8 @@ world, one rigid translation per moving cluster, a per-cell confidence.
 - :mod:`flowcore.teacher.flow`: the labels of one grid pair (pure numpy);
 - :mod:`flowcore.teacher.odometry`: KISS-ICP poses, cached;
 - :func:`teacher_flow_fn`: the teacher as a flow method of :class:`flowcore.pipeline.FlowPipeline`
-  (the ``teacher`` row of ``flowviz eval``).
+  (the ``teacher`` row of ``flowviz eval``, with :data:`SEARCH_LABELS` the
+  ``teacher_search`` row).
 """
 
 from __future__ import annotations
@@ -14,7 +15,11 @@ import torch
 
 from flowcore.teacher.flow import TeacherConfig, TeacherLabels, teacher_flow
 
-__all__ = ["TeacherConfig", "TeacherLabels", "teacher_flow", "teacher_flow_fn"]
+__all__ = ["SEARCH_LABELS", "TeacherConfig", "TeacherLabels", "teacher_flow", "teacher_flow_fn"]
+
+# The labels of default_cpu_teacher_160_search (t8, docs/teacher.md): each mover registered on
+# its own (flowcore.teacher.register), grown by 3 cells and by the small object it lies on.
+SEARCH_LABELS = TeacherConfig(mover_flow="search", claim_objects=True, grow_cells=3)
 
 
 def pair_teacher(image_1, image_2, T_2_from_1, spec, config: TeacherConfig = TeacherConfig()):
