@@ -220,19 +220,15 @@ def _run_server(*, repeats: int, seq: str, with_viewer: bool, playback_s: float)
         services.close()
 
 
-# The tiles of the network shipped until 2026-12-23 (3 x 3 of 160 cells on the 400-cell
-# grid): the reference call runs on them whatever the checkpoint's own tile, so that a
-# tile chosen on validation shows in the ratio too.
-PREVIOUS_TILE_CELLS = 160
-
-
 def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
     """The flow of the same pairs (grids made beforehand) on the served runtime and on
     PyTorch eager fp32 with the previous shipped call (both directions as a batch of two
-    through the encoder, on :data:`PREVIOUS_TILE_CELLS` tiles), interleaved: the ratio of
-    the runtime, tile and staging choices."""
+    through the encoder, on the previous shipped tiles,
+    :data:`flowcore.bench.runtimes.PREVIOUS_TILE_CELLS`, whatever the checkpoint's own
+    tile), interleaved: the ratio of the runtime, tile and staging choices."""
     import torch
 
+    from flowcore.bench.runtimes import PREVIOUS_TILE_CELLS
     from flowcore.losses import upsample_flow
     from flowcore.model.staged import GridEncodings, StagedPair
     from flowcore.model.tiling import tiled_flow

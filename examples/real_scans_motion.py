@@ -89,11 +89,11 @@ def teacher_table(frames: list[Frame], kiss: list[np.ndarray]) -> int:
     pipe = FlowPipeline.from_checkpoint(None)
     print("| labels | pair | movers | moving cells % of occupied | confident % of occupied |")
     print("|---|---|---|---|---|")
+    images = [layer_image_u8(pipe.grids(f)) for f in frames]  # once, for every setting
     for name, cfg in configs.items():
         for i, T_kiss in enumerate(kiss):
-            g1, g2 = pipe.grids(frames[i]), pipe.grids(frames[i + 1])
-            im1 = layer_image_u8(g1)
-            fw, _ = pair_teacher(im1, layer_image_u8(g2), T_kiss, pipe.spec, cfg)
+            im1 = images[i]
+            fw, _ = pair_teacher(im1, images[i + 1], T_kiss, pipe.spec, cfg)
             occ = im1 > 0
             print(
                 f"| {name} | {i}-{i + 1} | {fw.n_movers} | {100 * fw.moving[occ].mean():.2f} "

@@ -178,6 +178,25 @@ def time_runtimes(*, repeats: int = 5, calibration_pairs: int = 8, compile: bool
     return out
 
 
+def _staged_calls(model, a: torch.Tensor, b: torch.Tensor):
+    """(jump, step): the app's forward-first network calls on the tiles ``a``, ``b``
+    (:mod:`flowcore.model.staged`), each returning the finest forward flow. After a jump
+    both grids are encoded; after a step forward the first grid's features are the ones a
+    previous pair left (encoded once here)."""
+    with torch.inference_mode():
+        kept_a = model.encode(a)
+
+    def jump():
+        with torch.inference_mode():
+            return model.flows_from_features(model.encode(a), model.encode(b), a)[0]
+
+    def step():
+        with torch.inference_mode():
+            return model.flows_from_features(kept_a, model.encode(b), a)[0]
+
+    return jump, step
+
+
 def _tile_choice(model, x1, x2, tile: int, overlap: int, repeats: int) -> dict:
     """The checkpoint's tiles against :data:`PREVIOUS_TILE_CELLS` ones, PyTorch eager fp32,
     interleaved: the previous shipped call on the previous tiles (the reference), and the
@@ -189,28 +208,20 @@ def _tile_choice(model, x1, x2, tile: int, overlap: int, repeats: int) -> dict:
         split_tiles(x2, PREVIOUS_TILE_CELLS, overlap),
     )
     new = (split_tiles(x1, tile, overlap), split_tiles(x2, tile, overlap))
-    with torch.inference_mode():
-        kept = {"previous": model.encode(old[0]), "checkpoint": model.encode(new[0])}
 
     def reference():
         a, b = old
         with torch.inference_mode():
             return model(torch.cat([a, b]), torch.cat([b, a]))
 
-    def first(a, b):
-        with torch.inference_mode():
-            return model.flows_from_features(model.encode(a), model.encode(b), a)
-
-    def step(which, a, b):
-        with torch.inference_mode():
-            return model.flows_from_features(kept[which], model.encode(b), a)
-
+    old_jump, old_step = _staged_calls(model, *old)
+    new_jump, new_step = _staged_calls(model, *new)
     fns = {
         "previous_tiles_eager_fp32_reference": reference,
-        "previous_tiles_forward_first_jump": lambda: first(*old),
-        "previous_tiles_forward_first_step": lambda: step("previous", *old),
-        "tiles_forward_first_jump": lambda: first(*new),
-        "tiles_forward_first_step": lambda: step("checkpoint", *new),
+        "previous_tiles_forward_first_jump": old_jump,
+        "previous_tiles_forward_first_step": old_step,
+        "tiles_forward_first_jump": new_jump,
+        "tiles_forward_first_step": new_step,
     }
     times = _interleaved(fns, repeats)
     ref = times["previous_tiles_eager_fp32_reference"]["median_ms"]
@@ -249,20 +260,9 @@ def _time_workload(
     else:
         skipped["pytorch_bf16"] = "no bf16 units at this CPU capability"
     if hasattr(model, "encode"):
-        with torch.inference_mode():
-            kept_a = model.encode(a)  # what a previous pair left (the step variant)
-
-        def forward_first():
-            with torch.inference_mode():
-                fa, fb = model.encode(a), model.encode(b)
-                return model.flows_from_features(fa, fb, a)[0], None
-
-        def forward_step():
-            with torch.inference_mode():
-                return model.flows_from_features(kept_a, model.encode(b), a)[0], None
-
-        fns["pytorch_fp32_forward_first"] = forward_first
-        fns["pytorch_fp32_forward_step"] = forward_step
+        jump, step = _staged_calls(model, a, b)
+        fns["pytorch_fp32_forward_first"] = lambda: (jump(), None)
+        fns["pytorch_fp32_forward_step"] = lambda: (step(), None)
     try:
         if not compile:
             raise _Skip("not asked for (bench model --only runtimes-no-compile)")

@@ -268,9 +268,8 @@ def teacher_flow(
                     radius=config.search_radius_cells, tol_u8=tol_u8,
                 )  # fmt: skip
                 med, agree_search = fit.shift, fit.agree
-                if fit.ambiguous or fit.cost > config.search_margin * fit.cost_ego:
-                    if np.hypot(*med) < config.move_cells:
-                        conf[sl][inside & ~cand[sl]] = 1.0  # the ego motion is as good
+                unclear = fit.ambiguous or fit.cost > config.search_margin * fit.cost_ego
+                if unclear and np.hypot(*med) >= config.move_cells:
                     continue  # moved, but not clearly: no label
             else:
                 if use.sum() < max(3, config.min_cluster_cells // 4):
