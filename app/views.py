@@ -32,7 +32,13 @@ from flowcore.viz import (
     mask_to_rgb,
 )
 
-FLOW_VIEWS: tuple[str, ...] = ("scene_flow", "motion_flow", "compensated_flow", "gt_flow")
+FLOW_VIEWS: tuple[str, ...] = (
+    "scene_flow",
+    "refined_flow",
+    "motion_flow",
+    "compensated_flow",
+    "gt_flow",
+)
 MASK_VIEWS: tuple[str, ...] = ("occlusion_mask", "motion_mask", "spatial_mask")
 LAYER_VIEWS: tuple[str, ...] = tuple(LAYER_NAMES)
 VIEW_NAMES: frozenset[str] = frozenset(FLOW_VIEWS + MASK_VIEWS + LAYER_VIEWS)
@@ -130,6 +136,8 @@ def view_info(spec: GridSpec, loss_config: LossConfig) -> dict[str, dict]:
     out: dict[str, dict] = {}
     captions = {
         "scene_flow": "scene flow f(2<-1): the network's estimate",
+        "refined_flow": "refined flow: static cells on the ego motion, movers registered "
+        "(flowcore.refine; the scene flow where refinement is off)",
         "motion_flow": "motion flow: the fitted rigid ego motion",
         "compensated_flow": "compensated flow: scene minus ego flow (movers stand out)",
         "gt_flow": "ground-truth flow (twin)",

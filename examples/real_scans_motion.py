@@ -9,7 +9,9 @@ The five real Velodyne scans have no poses, so the reference is KISS-ICP on each
 within 0.012-0.034 m of the robust fit of the grids' DIS flow (docs/teacher.md). Per
 checkpoint ("default" = the shipped network) and pair: the network's fitted motion
 (the pipeline's rigid fit of its flow, as the app and eval compute it) against KISS-ICP's,
-as the translation difference in metres and the yaw difference in degrees.
+as the translation difference in metres and the yaw difference in degrees; and the movers
+the pipeline's object refinement registers on the pair (``flowcore.refine``: their count as
+connected sets of cells, and their share of the occupied cells).
 
 ``--teacher``: what the teacher labels on each pair instead, with DIS's movers (the default
 labels) and with the movers registered on their own (``mover_flow: search``, the t8
@@ -26,6 +28,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy import ndimage
 
 from flowcore.frame import Frame
 from flowcore.pipeline import FlowPipeline
@@ -58,15 +61,22 @@ def main() -> int:
     if args.teacher:
         return teacher_table(frames, kiss)
     print(
-        "| network | pair | KISS-ICP t (m), yaw (deg) | network t (m), yaw (deg) | |dt| m | |dyaw| deg |"
+        "| network | pair | KISS-ICP t (m), yaw (deg) | network t (m), yaw (deg) | |dt| m "
+        "| |dyaw| deg | refined movers | moving % of occupied |"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for ck in args.checkpoints:
         tile = {} if args.tile_cells is None else {"tile_cells": args.tile_cells or None}
         pipe = FlowPipeline.from_checkpoint(None if ck == "default" else ck, **tile)
         dts, dys = [], []
         for i, T_kiss in enumerate(kiss):
-            T_net = pipe.run(frames[i], frames[i + 1]).T_2_from_1
+            r = pipe.run(frames[i], frames[i + 1])
+            T_net = r.T_2_from_1
+            movers, moving_pct = "-", "-"
+            if r.refined_moving_mask is not None:
+                movers = str(ndimage.label(r.refined_moving_mask, np.ones((3, 3), bool))[1])
+                share = r.refined_moving_mask[r.occupancy_1].mean()
+                moving_pct = f"{100.0 * share:.2f}"
             dt = float(np.linalg.norm(T_net[:2, 3] - T_kiss[:2, 3]))
             dy = abs(yaw_deg(T_net) - yaw_deg(T_kiss))
             dts.append(dt)
@@ -74,9 +84,9 @@ def main() -> int:
             print(
                 f"| {Path(ck).name} | {i}-{i + 1} | {np.linalg.norm(T_kiss[:2, 3]):.3f}, "
                 f"{yaw_deg(T_kiss):.3f} | {np.linalg.norm(T_net[:2, 3]):.3f}, {yaw_deg(T_net):.3f} "
-                f"| {dt:.3f} | {dy:.3f} |"
+                f"| {dt:.3f} | {dy:.3f} | {movers} | {moving_pct} |"
             )
-        print(f"| {Path(ck).name} | mean | | | {np.mean(dts):.3f} | {np.mean(dys):.3f} |")
+        print(f"| {Path(ck).name} | mean | | | {np.mean(dts):.3f} | {np.mean(dys):.3f} | | |")
     return 0
 
 

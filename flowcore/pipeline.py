@@ -28,6 +28,7 @@ from flowcore.model import ModelConfig, build_model
 from flowcore.model.runtime import RunnerCache, make_runner
 from flowcore.model.staged import Deferred, GridEncodings, StagedPair, can_stage
 from flowcore.model.tiling import tiled_pair_flow
+from flowcore.refine import DEFAULT_REFINE, check_refine_mode, refine_objects
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,16 @@ class PairResult:
     gt_flow: np.ndarray | None = None
     gt_moving_mask: np.ndarray | None = None
     gt_valid: np.ndarray | None = None
+    # the network's flow refined by object registration (flowcore.refine; None where the
+    # pipeline does not refine or the flow is not the network's) and the movers it holds
+    refined_flow: np.ndarray | None = None
+    refined_moving_mask: np.ndarray | None = None
+
+    @property
+    def output_flow(self) -> np.ndarray:
+        """(2, H, W) the pipeline's answer for the pair: :attr:`refined_flow` where the
+        flow was refined, else :attr:`flow_fw`. Boxes, flow errors and extraction use it."""
+        return self.refined_flow if self.refined_flow is not None else self.flow_fw
 
     def views(self) -> dict[str, np.ndarray]:
         """Name -> array of every 2D view the app shows (flows (2,H,W), masks and layers (H,W))."""
@@ -75,6 +86,7 @@ class PairResult:
         }
         for name, layer in zip(self.grid_2.layer_names, self.grid_2.layers, strict=False):
             out[name] = layer
+        out["refined_flow"] = self.output_flow
         if self.gt_flow is not None:
             out["gt_flow"] = self.gt_flow
         return out
@@ -115,6 +127,9 @@ class PairFlow:
     fw: torch.Tensor
     backward: Deferred
     timings_ms: dict[str, float]
+    # the flows are the network's (the pipeline's own, or a FlowFn marked network_flow):
+    # the pipeline's refinement applies to them, never to a baseline's
+    refinable: bool = True
 
     @property
     def bw(self) -> torch.Tensor:
@@ -162,6 +177,9 @@ class FlowPipeline:
     # falls back to PyTorch eager, and runtime_info() says which ran.
     runtime: str = "pytorch"
     runners: RunnerCache = field(default_factory=RunnerCache, repr=False, compare=False)
+    # Test-time refinement of the network's flow after the rigid fit (flowcore.refine):
+    # "objects" (what from_checkpoint gives, DEFAULT_REFINE) or "none"
+    refine: str = "none"
     # encoder features of the last grids (flowcore.model.staged), shared by the copies:
     # stepping forward, frame i's grid is encoded once for the pairs (i-1, i) and (i, i+1)
     encodings: GridEncodings = field(default_factory=GridEncodings, repr=False, compare=False)
@@ -197,6 +215,7 @@ class FlowPipeline:
                 if isinstance(shipped_tile, int) and shipped_tile > 0
                 else default_tile_cells(extra.get("crop_cells"), model.total_stride)
             )
+        kwargs.setdefault("refine", DEFAULT_REFINE)
         return cls(model=model, model_config=ckpt.model_config, checkpoint_path=path, **kwargs)
 
     @classmethod
@@ -336,7 +355,8 @@ class FlowPipeline:
             fw, bw = flow_fn(PairInputs(frame_1, frame_2, g1, g2, x1, x2, self.spec))
             fw, backward = fw.to(x1), Deferred.ready(bw.to(x1))
         t["inference"] = _ms(t0)
-        return PairFlow(frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, backward, t)
+        refinable = flow_fn is None or bool(getattr(flow_fn, "network_flow", False))
+        return PairFlow(frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, backward, t, refinable)
 
     def analyse(self, flow: PairFlow) -> PairResult:
         """The second half of :meth:`run`: losses, rigid fit, masks, boxes, metrics."""
@@ -346,13 +366,18 @@ class FlowPipeline:
         t_bw = {"inference_backward": f.backward.elapsed_ms} if deferred else {}
         t0 = time.perf_counter()
         result = self._analyse(
-            f.frame_1, f.frame_2, f.grid_1, f.grid_2, f.x1, f.x2, f.occ1, f.occ2, f.fw, bw
-        )
-        t = {**f.timings_ms, **t_bw, "analysis": _ms(t0)}
+            f.frame_1, f.frame_2, f.grid_1, f.grid_2, f.x1, f.x2, f.occ1, f.occ2, f.fw, bw,
+            refine=f.refinable and check_refine_mode(self.refine) == "objects",
+        )  # fmt: skip
+        t_refine = result.timings_ms  # {"refine": ms} where the flow was refined
+        t_analysis = round(_ms(t0) - sum(t_refine.values()), 2)
+        t = {**f.timings_ms, **t_bw, **t_refine, "analysis": t_analysis}
         return replace(result, timings_ms={**t, "total": round(sum(t.values()), 2)})
 
     @torch.inference_mode()
-    def _analyse(self, frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, bw) -> PairResult:
+    def _analyse(
+        self, frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, bw, *, refine: bool = False
+    ) -> PairResult:
         a = analyse_pair(
             x1,
             x2,
@@ -370,10 +395,21 @@ class FlowPipeline:
         T_2_from_1 = se2_to_se3(R, tvec)
         occ = occ1[0, 0].cpu().numpy() > 0
         yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+        flow_bw = bw[0].cpu().numpy()
+        refined = refined_moving = None
+        timings: dict[str, float] = {}
+        if refine:
+            from flowcore.eval.baselines import layer_image_u8
+
+            t0 = time.perf_counter()
+            ref = refine_objects(layer_image_u8(g1), layer_image_u8(g2), flow_fw, flow_bw, motion)
+            refined, refined_moving = ref.flow, ref.moving
+            timings["refine"] = _ms(t0)
+        out_flow = refined if refined is not None else flow_fw
         # only boxes whose centre lies on the grid can be moved by its flow (labels reach 80 m)
         boxes_prop = propagate_boxes(
             frame_1.boxes.select(boxes_on_grid(frame_1.boxes, self.spec)),
-            flow_fw,
+            out_flow,
             occ,
             self.spec,
             yaw_delta_rad=yaw,
@@ -387,10 +423,16 @@ class FlowPipeline:
             gt_flow, gt_moving, gt_valid = gt.flow, gt.moving_mask, gt.valid
             metrics.update(
                 flow_errors(
-                    flow_fw, gt_flow, gt_valid, gt_moving, cell_m=self.spec.cell_m
+                    out_flow, gt_flow, gt_valid, gt_moving, cell_m=self.spec.cell_m
                 ).as_dict()
             )
-            m_iou = moving_iou(a.masks["motion_fw"][0, 0].cpu().numpy(), gt_moving, gt_valid)
+            # the pipeline's segmentation: the registered movers where it refined
+            static = (
+                a.masks["motion_fw"][0, 0].cpu().numpy()
+                if refined_moving is None
+                else (~refined_moving).astype(np.float32)
+            )
+            m_iou = moving_iou(static, gt_moving, gt_valid)
             metrics["moving_iou_pct"] = None if m_iou is None else 100.0 * m_iou
         return PairResult(
             index_1=frame_1.index,
@@ -400,7 +442,7 @@ class FlowPipeline:
             grid_2=g2,
             occupancy_1=occ,
             flow_fw=flow_fw,
-            flow_bw=bw[0].cpu().numpy(),
+            flow_bw=flow_bw,
             motion_flow=motion,
             compensated_flow=flow_fw - motion,
             occlusion_mask=a.masks["occlusion_fw"][0, 0].cpu().numpy(),
@@ -412,10 +454,12 @@ class FlowPipeline:
             boxes_propagated=boxes_prop,
             losses={k: float(v) for k, v in a.terms.items()} | {"total": float(a.total)},
             metrics=metrics,
-            timings_ms={},
+            timings_ms=timings,
             gt_flow=gt_flow,
             gt_moving_mask=gt_moving,
             gt_valid=gt_valid,
+            refined_flow=refined,
+            refined_moving_mask=refined_moving,
         )
 
 

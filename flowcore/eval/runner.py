@@ -25,6 +25,7 @@ camera rows (:mod:`flowcore.eval.camera_runner`).
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from flowcore.eval.baselines import FLOW_BASELINES
 from flowcore.eval.rows import (
@@ -60,6 +61,11 @@ def evaluate(
     if len(frames) < 2:
         raise ValueError(f"need at least two frames, got {frames}")
     methods: dict[str, FlowFn | None] = {"model": None}
+    raw: dict = {}  # the model row's network flows ("fw", "bw") and time ("ms") of the pair
+    if pipeline.refine != "none":
+        # the same network flows without the refinement (flowcore.refine), from the model
+        # row's pair: no second network run
+        methods["network"] = lambda inputs: (raw["fw"], raw["bw"])
     if baselines:
         methods.update(
             {
@@ -87,10 +93,15 @@ def evaluate(
                 r = pipeline.run(
                     frame_prev, frame_next, grid_1=grid_prev, grid_2=grid_next, flow_fn=fn
                 )
-                accs[name].add(r, r.timings_ms["inference"])
+                ms = r.timings_ms["inference"] + r.timings_ms.get("refine", 0.0)
+                if name == "network":
+                    ms = raw["ms"]  # the model row's network time (the flows are reused)
+                accs[name].add(r, ms)
                 grid_prev, grid_next = r.grid_1, r.grid_2
                 if name == "model":
-                    model_flow = r.flow_fw
+                    model_flow, raw["ms"] = r.flow_fw, r.timings_ms["inference"]
+                    raw["fw"] = torch.from_numpy(r.flow_fw)[None]
+                    raw["bw"] = torch.from_numpy(r.flow_bw)[None]
                 elif name == "model_reference":
                     d = np.abs(r.flow_fw - model_flow)
                     flow_diff["max"] = max(flow_diff["max"], float(d.max()))
@@ -161,6 +172,7 @@ def _pipeline_fn(pipeline: FlowPipeline) -> FlowFn:
         fw, backward = pipeline.network_flows(inputs.x1, inputs.x2, inputs.grid_1, inputs.grid_2)
         return fw, backward.get()
 
+    fn.network_flow = True  # refined like the model row (FlowPipeline.refine)
     return fn
 
 

@@ -3,8 +3,10 @@
 Every source gives a :class:`PairFlow`: ``flow_2_from_1`` (2, H, W) in cells at frame-1
 cells and the (H, W) weights of the cells to explain.
 
-- ``model``: :meth:`FlowPipeline.infer` on the two grid maps; weights = frame 1's
-  occupancy (cells with a reflection: the only ones whose flow the data term constrains).
+- ``model``: the pipeline's answer for the pair (:attr:`PairResult.output_flow`: the
+  network's flow, refined by object registration where the pipeline refines,
+  :mod:`flowcore.refine`); weights = frame 1's occupancy (cells with a reflection: the
+  only ones whose flow the data term constrains).
 - ``gt``: :func:`rasterise_gt` of the pair (twin only); weights = its ``valid`` mask (cells
   whose points have a known next position; the occupied cells, in practice).
 - ``dis``: the classical DIS optical flow baseline (flowcore.eval.baselines) on the
@@ -119,12 +121,11 @@ def pair_flow(
             raise ValueError("flow source 'model' needs a pipeline")
         if pipeline.spec != spec:
             raise ValueError(f"pipeline grid {pipeline.spec} differs from {spec}")
-        g1, g2 = pipeline.grids(frame_1), pipeline.grids(frame_2)
-        x1, occ1 = pipeline.tensors(g1)
-        x2, _ = pipeline.tensors(g2)
-        fw, _ = pipeline.infer(x1, x2)
-        flow = PairFlow(fw[0].cpu().numpy(), occ1[0, 0].cpu().numpy(), "model")
-        return select_cells(flow, g1, cells)
+        # the pipeline's answer: the network's flow, refined where the pipeline refines
+        # (FlowPipeline.refine, flowcore.refine)
+        r = pipeline.run(frame_1, frame_2)
+        flow = PairFlow(r.output_flow, r.occupancy_1.astype(np.float32), "model")
+        return select_cells(flow, r.grid_1, cells)
     if source == "gt":
         flow = gt_pair_flow(frame_1, frame_2, spec)
         if cells == "occupied":
@@ -141,7 +142,7 @@ def flow_from_result(
     """The same flows from a cached :class:`~flowcore.pipeline.PairResult` of the pair:
     its network flow and occupancy, its rasterised ground truth, or DIS on its grids."""
     if source == "model":
-        flow = PairFlow(result.flow_fw, result.occupancy_1.astype(np.float32), "model")
+        flow = PairFlow(result.output_flow, result.occupancy_1.astype(np.float32), "model")
     elif source == "gt":
         if result.gt_flow is None or result.gt_valid is None:
             raise _no_gt(frame_1, frame_2)

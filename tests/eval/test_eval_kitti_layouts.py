@@ -89,6 +89,7 @@ def test_an_odometry_folder_without_poses_is_evaluated(tmp_path):
     rows = {r["method"]: r for r in out["rows"]}
     assert list(rows) == [
         "model",
+        "network",  # the model's network flow without the object refinement
         "zero",
         "dis",
         "farneback",
@@ -133,7 +134,7 @@ def test_a_sequence_without_poses_has_no_trajectory_metrics_and_says_why(tmp_pat
 def test_without_baselines_kiss_icp_still_runs_as_the_stand_in_reference(tmp_path):
     write_odometry_without_poses(tmp_path)
     out = eval_json("--seq", "11", "--data", str(tmp_path), "--frames", "0:3")
-    assert [r["method"] for r in out["rows"]] == ["model", "kiss_icp"]
+    assert [r["method"] for r in out["rows"]] == ["model", "network", "kiss_icp"]
     assert out["rows"][0]["vs_kiss_icp"]["ate_m"] is not None
 
 
@@ -144,6 +145,7 @@ def test_a_raw_drive_is_evaluated_against_its_oxts_poses(tmp_path):
     assert out["sequence"] == DRIVE and out["source"] == "kitti"
     assert list(rows) == [
         "model",
+        "network",  # the model's network flow without the object refinement
         "zero",
         "dis",
         "farneback",
