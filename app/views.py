@@ -139,7 +139,7 @@ def view_info(spec: GridSpec, loss_config: LossConfig) -> dict[str, dict]:
         "refined_flow": "refined flow: static cells on the ego motion, movers registered "
         "(flowcore.refine; the scene flow where refinement is off)",
         "motion_flow": "motion flow: the fitted rigid ego motion",
-        "compensated_flow": "compensated flow: scene minus ego flow (movers stand out)",
+        "compensated_flow": "compensated flow: refined minus ego flow (movers stand out)",
         "gt_flow": "ground-truth flow (twin)",
     }
     for name in FLOW_VIEWS:

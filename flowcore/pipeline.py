@@ -21,14 +21,20 @@ from flowcore.eval.propagation import boxes_on_grid, propagate_boxes, tracking_i
 from flowcore.eval.trajectory import se2_to_se3
 from flowcore.frame import Boxes, Frame
 from flowcore.grid import GridConfig, GridMap, compute_grid, normalise_layers
-from flowcore.grid.gt import rasterise_gt
+from flowcore.grid.gt import ego_flow_cells, rasterise_gt
 from flowcore.grid.spec import GridSpec
 from flowcore.losses import LossConfig, analyse_pair, upsample_flow
 from flowcore.model import ModelConfig, build_model
 from flowcore.model.runtime import RunnerCache, make_runner
 from flowcore.model.staged import Deferred, GridEncodings, StagedPair, can_stage
 from flowcore.model.tiling import tiled_pair_flow
-from flowcore.refine import DEFAULT_REFINE, check_refine_mode, refine_objects
+from flowcore.refine import (
+    DEFAULT_REFINE,
+    check_refine_mode,
+    ego_cells,
+    refine_ego,
+    refine_objects,
+)
 
 
 @dataclass(frozen=True)
@@ -367,7 +373,7 @@ class FlowPipeline:
         t0 = time.perf_counter()
         result = self._analyse(
             f.frame_1, f.frame_2, f.grid_1, f.grid_2, f.x1, f.x2, f.occ1, f.occ2, f.fw, bw,
-            refine=f.refinable and check_refine_mode(self.refine) == "objects",
+            refine=check_refine_mode(self.refine) if f.refinable else "none",
         )  # fmt: skip
         t_refine = result.timings_ms  # {"refine": ms} where the flow was refined
         t_analysis = round(_ms(t0) - sum(t_refine.values()), 2)
@@ -376,7 +382,7 @@ class FlowPipeline:
 
     @torch.inference_mode()
     def _analyse(
-        self, frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, bw, *, refine: bool = False
+        self, frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, bw, *, refine: str = "none"
     ) -> PairResult:
         a = analyse_pair(
             x1,
@@ -398,10 +404,16 @@ class FlowPipeline:
         flow_bw = bw[0].cpu().numpy()
         refined = refined_moving = None
         timings: dict[str, float] = {}
-        if refine:
+        if refine != "none":
             from flowcore.eval.baselines import layer_image_u8
 
             t0 = time.perf_counter()
+            if refine == "ego_objects":  # the ego motion registered on the static tall cells
+                h1, h2 = g1.layer("max_height"), g2.layer("max_height")
+                cells = ego_cells(h1, occ, flow_fw, motion)
+                T_2_from_1 = refine_ego(h1, h2, cells, T_2_from_1, self.spec)
+                motion = ego_flow_cells(T_2_from_1, self.spec)
+                yaw = float(np.arctan2(T_2_from_1[1, 0], T_2_from_1[0, 0]))
             ref = refine_objects(layer_image_u8(g1), layer_image_u8(g2), flow_fw, flow_bw, motion)
             refined, refined_moving = ref.flow, ref.moving
             timings["refine"] = _ms(t0)
@@ -444,7 +456,7 @@ class FlowPipeline:
             flow_fw=flow_fw,
             flow_bw=flow_bw,
             motion_flow=motion,
-            compensated_flow=flow_fw - motion,
+            compensated_flow=out_flow - motion,
             occlusion_mask=a.masks["occlusion_fw"][0, 0].cpu().numpy(),
             motion_mask=a.masks["motion_fw"][0, 0].cpu().numpy(),
             spatial_mask=a.masks["spatial_fw"][0, 0].cpu().numpy(),

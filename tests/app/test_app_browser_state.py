@@ -156,8 +156,14 @@ def test_the_page_follows_the_shared_state_on_kitti_raw_and_twin(live_kitti):
             # -- a twin: switched by another client; the page follows --------------------
             assert api.put("/api/current", json={"seq": "twin-09"}).status_code == 200
             _on_frame(page, "twin-09", 1)
-            note = page.inner_text("#numbers")
-            assert "epe_static_m" in note and "no per-point flow ground truth" not in note
+            # the numbers come with the pair's analysis (the refinement included), which
+            # may land after the frame's first image: wait for the twin's, not the drive's
+            page.wait_for_function(
+                "() => { const t = document.querySelector('#numbers').innerText;"
+                " return t.includes('epe_static_m')"
+                " && !t.includes('no per-point flow ground truth'); }",
+                timeout=120_000,
+            )
 
             # -- Save as with no name: a sentence, not pydantic's JSON --------------------
             page.fill("#save-path", "")

@@ -90,3 +90,78 @@ def test_the_pipeline_refines_its_network_flow_and_not_a_baseline():
     assert base.refined_flow is None  # a baseline's flow is scored as it is
     zero.network_flow = True  # a FlowFn that runs the network is refined like the model
     assert pipe.run(f1, f2, grid_1=r.grid_1, grid_2=r.grid_2, flow_fn=zero).refined_flow is not None
+
+
+def _scene_points(rng: np.random.Generator) -> np.ndarray:
+    """(N, 3) a static world in frame 1: flat ground, and boxes of many heights (poles,
+    cars, walls) scattered over the 60 m grid, densely sampled."""
+    ground = np.c_[rng.uniform(-30, 30, (60000, 2)), np.full(60000, -1.73)]
+    parts = [ground]
+    for _ in range(60):
+        cx, cy = rng.uniform(-27, 27, 2)
+        lx, ly = rng.uniform(0.3, 4.0, 2)
+        top = rng.uniform(0.5, 2.5)
+        n = 1500
+        parts.append(
+            np.c_[
+                cx + rng.uniform(-lx / 2, lx / 2, n),
+                cy + rng.uniform(-ly / 2, ly / 2, n),
+                -1.73 + rng.uniform(0.0, top, n),
+            ]
+        )
+    return np.concatenate(parts)
+
+
+def _moved(points: np.ndarray, yaw_deg: float, t_xy: tuple[float, float]) -> np.ndarray:
+    """The same world seen from frame 2: x_2 = R x_1 + t for T_2_from_1 (yaw, t)."""
+    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+    out = points.copy()
+    out[:, :2] = points[:, :2] @ np.array([[c, s], [-s, c]]) + np.asarray(t_xy)
+    return out
+
+
+def _se2(yaw_deg: float, t_xy) -> np.ndarray:
+    from flowcore.eval.trajectory import se2_to_se3
+
+    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+    return se2_to_se3(np.array([[c, -s], [s, c]]), np.asarray(t_xy, np.float64))
+
+
+def _grid_heights(points: np.ndarray):
+    from flowcore.grid import compute_grid
+    from flowcore.grid.spec import GridSpec
+
+    spec = GridSpec()
+    pts = np.c_[points, np.full(len(points), 0.5)].astype(np.float32)
+    g = compute_grid(pts, spec)
+    return g.layer("max_height"), g.layer("count") > 0, spec
+
+
+def test_the_ego_registration_recovers_a_known_motion_from_a_perturbed_start():
+    from flowcore.refine import EGO_MIN_HEIGHT_M, refine_ego
+
+    rng = np.random.default_rng(3)
+    world = _scene_points(rng)
+    true_yaw, true_t = 0.8, (-1.05, 0.12)
+    h1, occ1, spec = _grid_heights(world)
+    h2, _, _ = _grid_heights(_moved(world, true_yaw, true_t))
+    start = _se2(true_yaw + 0.3, (true_t[0] + 0.09, true_t[1] - 0.06))  # a network's error
+    cells = occ1 & (h1 >= EGO_MIN_HEIGHT_M)
+    T = refine_ego(h1, h2, cells, start, spec)
+    yaw = np.degrees(np.arctan2(T[1, 0], T[0, 0]))
+    assert abs(yaw - true_yaw) < 0.05  # from 0.3 deg off
+    assert np.linalg.norm(T[:2, 3] - true_t) < 0.03  # from 0.11 m off
+
+
+def test_the_ego_registration_keeps_its_start_without_evidence():
+    from flowcore.grid.spec import GridSpec
+    from flowcore.refine import refine_ego
+
+    spec = GridSpec()
+    flat = np.zeros(spec.shape)
+    start = _se2(0.5, (-1.0, 0.0))
+    few = np.zeros(spec.shape, bool)
+    few[10, 10:20] = True
+    np.testing.assert_array_equal(refine_ego(flat, flat, few, start, spec), start)
+    everywhere = np.ones(spec.shape, bool)  # flat images: no gradient, no better cost
+    np.testing.assert_allclose(refine_ego(flat, flat, everywhere, start, spec), start)
