@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from flowcore.errors import FlowvizError
+from flowcore.refine import DEFAULT_REFINE, REFINE_MODES
 
 
 def parse_frames(text: str, n: int) -> range:
@@ -43,6 +44,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--data", type=Path, default=None, help=DATA_ROOT_HELP)
     p.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped checkpoint")
+    p.add_argument(
+        "--refine",
+        choices=REFINE_MODES,
+        default=DEFAULT_REFINE,
+        help="after the network's rigid fit: ego_objects (default: the ego motion registered, then the movers), objects (the movers only) or none (the network's flow and fit as they are; docs/model.md)",
+    )
     p.add_argument("--frames", default="0:200", help="A:B, B exclusive (default 0:200)")
     p.add_argument(
         "--baselines",
@@ -172,7 +179,11 @@ def _run_grid(args: argparse.Namespace, seq, frames: range) -> int:
     from flowcore.pipeline import FlowPipeline
 
     note = None
-    kwargs = {"runtime": args.runtime, "bf16_autocast": args.precision == "bf16"}
+    kwargs = {
+        "runtime": args.runtime,
+        "bf16_autocast": args.precision == "bf16",
+        "refine": args.refine,
+    }
     if args.tile_cells is not None:
         if args.tile_cells < 0 or 0 < args.tile_cells < 32:
             raise FlowvizError(f"--tile-cells {args.tile_cells}: need 0 (whole grid) or >= 32")
@@ -183,7 +194,7 @@ def _run_grid(args: argparse.Namespace, seq, frames: range) -> int:
         if args.checkpoint is not None:
             raise
         pipeline = FlowPipeline.untrained(
-            runtime=args.runtime, bf16_autocast=args.precision == "bf16"
+            runtime=args.runtime, bf16_autocast=args.precision == "bf16", refine=args.refine
         )
         note = f"untrained weights ({exc})"
         print(f"flowviz eval: warning: {note}", file=sys.stderr)
@@ -217,6 +228,7 @@ def _run_grid(args: argparse.Namespace, seq, frames: range) -> int:
             "runtime_info": info,
             "checkpoint": str(pipeline.checkpoint_path) if pipeline.checkpoint_path else None,
             "tile_cells": pipeline.tile_cells,
+            "refine": pipeline.refine,
             "note": note,
         }
     )

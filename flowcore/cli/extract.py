@@ -31,6 +31,7 @@ import sys
 from pathlib import Path
 
 from flowcore.errors import FlowvizError
+from flowcore.refine import DEFAULT_REFINE, REFINE_MODES
 
 FLOW_CHOICES = ("model", "gt", "dis")
 
@@ -61,6 +62,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="cells to explain: every occupied cell (default) or those >= 0.3 m above ground",
     )
     p.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped checkpoint")
+    p.add_argument(
+        "--refine",
+        choices=REFINE_MODES,
+        default=DEFAULT_REFINE,
+        help="after the network's rigid fit: ego_objects (default: the ego motion registered, then the movers), objects (the movers only) or none (the network's flow and fit as they are; docs/model.md)",
+    )
     p.add_argument("--extent", type=float, default=60.0, help="grid side in metres (default 60)")
     p.add_argument("--cell", type=float, default=0.15, help="cell size in metres (default 0.15)")
     p.add_argument(
@@ -121,13 +128,13 @@ def _pipeline(args, spec):
     from flowcore.pipeline import FlowPipeline
 
     try:
-        return FlowPipeline.from_checkpoint(args.checkpoint, spec=spec), None
+        return FlowPipeline.from_checkpoint(args.checkpoint, spec=spec, refine=args.refine), None
     except FlowvizError as exc:
         if args.checkpoint is not None:
             raise
         note = f"untrained weights ({exc})"
         print(f"flowviz extract: warning: {note}", file=sys.stderr)
-        return FlowPipeline.untrained(spec=spec), note
+        return FlowPipeline.untrained(spec=spec, refine=args.refine), note
 
 
 def run(args: argparse.Namespace) -> int:

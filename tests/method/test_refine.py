@@ -165,3 +165,27 @@ def test_the_ego_registration_keeps_its_start_without_evidence():
     np.testing.assert_array_equal(refine_ego(flat, flat, few, start, spec), start)
     everywhere = np.ones(spec.shape, bool)  # flat images: no gradient, no better cost
     np.testing.assert_allclose(refine_ego(flat, flat, everywhere, start, spec), start)
+
+
+def test_eval_refines_by_default_and_says_so_and_refine_none_turns_it_off():
+    import contextlib
+    import io
+    import json
+
+    from flowcore.cli import main
+
+    def eval_json(*argv):
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            assert main(["eval", "--seq", "09", "--frames", "0:3", "--json", *argv]) == 0
+        return json.loads(out.getvalue())
+
+    refined = eval_json()
+    assert refined["refine"] == "ego_objects"
+    rows = {r["method"]: r for r in refined["rows"]}
+    assert list(rows) == ["model", "network"]
+    plain = eval_json("--refine", "none")
+    assert plain["refine"] == "none" and [r["method"] for r in plain["rows"]] == ["model"]
+    # the unrefined row of the refined run is the plain run's model row
+    for k in ("iou_pct", "epe_static", "epe_moving"):
+        assert rows["network"][k] == pytest.approx(plain["rows"][0][k], rel=1e-6)
