@@ -69,7 +69,7 @@ class PairResult:
     gt_flow: np.ndarray | None = None
     gt_moving_mask: np.ndarray | None = None
     gt_valid: np.ndarray | None = None
-    # the network's flow refined by object registration (flowcore.refine; None where the
+    # the network's flow refined after the rigid fit (flowcore.refine; None where the
     # pipeline does not refine or the flow is not the network's) and the movers it holds
     refined_flow: np.ndarray | None = None
     refined_moving_mask: np.ndarray | None = None
@@ -183,8 +183,8 @@ class FlowPipeline:
     # falls back to PyTorch eager, and runtime_info() says which ran.
     runtime: str = "pytorch"
     runners: RunnerCache = field(default_factory=RunnerCache, repr=False, compare=False)
-    # Test-time refinement of the network's flow after the rigid fit (flowcore.refine):
-    # "objects" (what from_checkpoint gives, DEFAULT_REFINE) or "none"
+    # Test-time refinement after the network's rigid fit (flowcore.refine, REFINE_MODES):
+    # "ego_objects" (what from_checkpoint gives, DEFAULT_REFINE), "objects" or "none"
     refine: str = "none"
     # encoder features of the last grids (flowcore.model.staged), shared by the copies:
     # stepping forward, frame i's grid is encoded once for the pairs (i-1, i) and (i, i+1)

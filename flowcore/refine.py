@@ -40,6 +40,12 @@ from flowcore.grid.spec import GridSpec
 # ego motion first, then the flow on the refined ego motion), what the shipped pipeline runs
 REFINE_MODES = ("none", "objects", "ego_objects")
 DEFAULT_REFINE = "ego_objects"
+# the --refine option of flowviz eval and extract
+REFINE_HELP = (
+    "after the network's rigid fit: ego_objects (default: the ego motion registered, then "
+    "the movers), objects (the movers only) or none (the network's flow and fit as they "
+    "are; docs/model.md)"
+)
 # the cells the ego registration uses: at least this tall (the teacher's height cut) and
 # within this many cells of the network's own ego flow
 EGO_MIN_HEIGHT_M = 0.3

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from flowcore.errors import FlowvizError
-from flowcore.refine import DEFAULT_REFINE, REFINE_MODES
+from flowcore.refine import DEFAULT_REFINE, REFINE_HELP, REFINE_MODES
 
 
 def parse_frames(text: str, n: int) -> range:
@@ -48,7 +48,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--refine",
         choices=REFINE_MODES,
         default=DEFAULT_REFINE,
-        help="after the network's rigid fit: ego_objects (default: the ego motion registered, then the movers), objects (the movers only) or none (the network's flow and fit as they are; docs/model.md)",
+        help=REFINE_HELP,
     )
     p.add_argument("--frames", default="0:200", help="A:B, B exclusive (default 0:200)")
     p.add_argument(

@@ -31,7 +31,7 @@ import sys
 from pathlib import Path
 
 from flowcore.errors import FlowvizError
-from flowcore.refine import DEFAULT_REFINE, REFINE_MODES
+from flowcore.refine import DEFAULT_REFINE, REFINE_HELP, REFINE_MODES
 
 FLOW_CHOICES = ("model", "gt", "dis")
 
@@ -66,7 +66,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--refine",
         choices=REFINE_MODES,
         default=DEFAULT_REFINE,
-        help="after the network's rigid fit: ego_objects (default: the ego motion registered, then the movers), objects (the movers only) or none (the network's flow and fit as they are; docs/model.md)",
+        help=REFINE_HELP,
     )
     p.add_argument("--extent", type=float, default=60.0, help="grid side in metres (default 60)")
     p.add_argument("--cell", type=float, default=0.15, help="cell size in metres (default 0.15)")

@@ -80,6 +80,18 @@ def eval_json(*argv: str) -> dict:
     return json.loads(text)
 
 
+# the rows of --baselines off the twin: no gt_flow; "network" is the model's network flow
+# without the pipeline's refinement
+ROWS_WITHOUT_GT = [
+    "model",
+    "network",
+    "zero",
+    "dis",
+    "farneback",
+    "teacher",
+    "teacher_search",
+    "kiss_icp",
+]
 GT_TRAJECTORY_KEYS = ("are_1e3_deg_per_m", "ate_pct", "ate_m", "rpe_m", "rpe_deg", "n_segments")
 
 
@@ -87,16 +99,7 @@ def test_an_odometry_folder_without_poses_is_evaluated(tmp_path):
     write_odometry_without_poses(tmp_path)
     out = eval_json("--seq", "11", "--data", str(tmp_path), "--frames", "0:3", "--baselines")
     rows = {r["method"]: r for r in out["rows"]}
-    assert list(rows) == [
-        "model",
-        "network",  # the model's network flow without the object refinement
-        "zero",
-        "dis",
-        "farneback",
-        "teacher",
-        "teacher_search",
-        "kiss_icp",
-    ]  # no gt_flow
+    assert list(rows) == ROWS_WITHOUT_GT
     for r in rows.values():
         assert all(r[k] is None for k in GT_TRAJECTORY_KEYS), r
         assert r["epe_static"] is None and r["iou_pct"] is None
@@ -143,16 +146,7 @@ def test_a_raw_drive_is_evaluated_against_its_oxts_poses(tmp_path):
     out = eval_json("--seq", DRIVE, "--data", str(tmp_path), "--frames", "0:3", "--baselines")
     rows = {r["method"]: r for r in out["rows"]}
     assert out["sequence"] == DRIVE and out["source"] == "kitti"
-    assert list(rows) == [
-        "model",
-        "network",  # the model's network flow without the object refinement
-        "zero",
-        "dis",
-        "farneback",
-        "teacher",
-        "teacher_search",
-        "kiss_icp",
-    ]
+    assert list(rows) == ROWS_WITHOUT_GT
     for r in rows.values():
         assert r["ate_m"] is not None and r["rpe_m"] is not None and "vs_kiss_icp" not in r
         assert r["n_segments"] == 0  # 2 m of driving: no 100 m devkit segment
