@@ -67,7 +67,10 @@ def main() -> int:
             fw, _ = pair_teacher(im1, im2, T, spec, cfg)
             flows[name] = (fw.flow, fw.confidence)
         for name, (flow, conf) in flows.items():
-            moved = propagate_boxes(boxes, flow, occ, spec, yaw_delta_rad=yaw)
+            moved = propagate_boxes(
+                boxes, flow, occ, spec, yaw_delta_rad=yaw,
+                max_height_1_m=r.grid_1.layer("max_height"),
+            )  # fmt: skip
             _, ious = tracking_iou(moved, f2.boxes)
             s = acc[name]
             s["iou"] += ious[~np.isnan(ious)].tolist()

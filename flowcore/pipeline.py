@@ -30,10 +30,12 @@ from flowcore.model.staged import Deferred, GridEncodings, StagedPair, can_stage
 from flowcore.model.tiling import tiled_pair_flow
 from flowcore.refine import (
     DEFAULT_REFINE,
+    EGO_SECOND_PASS_SIGMAS_CELLS,
     check_refine_mode,
     ego_cells,
     refine_ego,
     refine_objects,
+    refined_static_cells,
 )
 
 
@@ -416,6 +418,15 @@ class FlowPipeline:
                 yaw = float(np.arctan2(T_2_from_1[1, 0], T_2_from_1[0, 0]))
             ref = refine_objects(layer_image_u8(g1), layer_image_u8(g2), flow_fw, flow_bw, motion)
             refined, refined_moving = ref.flow, ref.moving
+            if refine == "ego_objects":  # once more on the cells the refinement left static
+                static = refined_static_cells(h1, occ, ref, motion)
+                T_2 = refine_ego(
+                    h1, h2, static, T_2_from_1, self.spec, sigmas_cells=EGO_SECOND_PASS_SIGMAS_CELLS
+                )
+                motion_2 = ego_flow_cells(T_2, self.spec)
+                refined = (refined + (motion_2 - motion)).astype(np.float32)
+                T_2_from_1, motion = T_2, motion_2
+                yaw = float(np.arctan2(T_2_from_1[1, 0], T_2_from_1[0, 0]))
             timings["refine"] = _ms(t0)
         out_flow = refined if refined is not None else flow_fw
         # only boxes whose centre lies on the grid can be moved by its flow (labels reach 80 m)
@@ -425,6 +436,7 @@ class FlowPipeline:
             occ,
             self.spec,
             yaw_delta_rad=yaw,
+            max_height_1_m=g1.layer("max_height"),
         )
         metrics: dict[str, float | None] = {}
         iou, _ = tracking_iou(boxes_prop, frame_2.boxes)

@@ -21,7 +21,16 @@ are run with the network's flow in the place of DIS:
   the small object it lies on, gets the one translation that best explains its heights in
   the other grid (:func:`flowcore.teacher.register.register_cluster`), when that
   translation is clear;
+- every small tall object no mover holds (3-80 cells: pedestrians, cyclists, far cars,
+  whose few cells the clustering above never reaches) is registered on its own
+  (:func:`refine_small_objects`), starting from the network's mean flow on it: it moves
+  by the shift found when that shift explains its heights clearly better than the ego
+  motion, and takes the ego flow otherwise;
 - every other cell (empty, doubted, an unclear cluster) keeps the network's flow.
+
+**The ego motion, second pass** (:func:`refined_static_cells`): in ``ego_objects`` the
+registration runs once more, at sigma 0.5 cell, on the tall cells the refinement left on
+the ego flow (no mover, no doubted cell), and every flow moves with it.
 
 Nothing here is learned or reads ground truth; the network supplies the candidates and the
 ego motion, the registration the movers' translations. Pure numpy, (H, W) grids.
@@ -50,6 +59,17 @@ REFINE_HELP = (
 # within this many cells of the network's own ego flow
 EGO_MIN_HEIGHT_M = 0.3
 EGO_STATIC_RESIDUAL_CELLS = 1.5
+# the second ego pass (refined_static_cells): its smoothing, and how close to the ego flow
+# a refined cell must be to count as static
+EGO_SECOND_PASS_SIGMAS_CELLS = (0.5,)
+EGO_SECOND_PASS_RESIDUAL_CELLS = 0.5
+# refine_small_objects, chosen on twin 08 (docs/model.md): objects of this many tall cells,
+# searched within this many cells of the network's mean flow on them; a shift is taken when
+# it costs at most this share of the ego motion's cost and moves at least this far
+SMALL_OBJECT_CELLS = (3, 80)
+SMALL_OBJECT_RADIUS_CELLS = 3
+SMALL_OBJECT_MARGIN = 0.8
+SMALL_OBJECT_MIN_SHIFT_CELLS = 0.5
 
 
 @dataclass(frozen=True)
@@ -74,6 +94,8 @@ def refine_objects(
     flow_fw_cells: np.ndarray,
     flow_bw_cells: np.ndarray,
     ego_flow_cells: np.ndarray,
+    *,
+    small_objects: bool = True,
 ) -> RefinedFlow:
     """The network's forward flow refined (module docstring).
 
@@ -84,17 +106,118 @@ def refine_objects(
         flow_bw_cells: (2, H, W) its f_{1<-2} at frame-2 cells (read only by the teacher's
             "fb" evidence; the search labels use the warp evidence).
         ego_flow_cells: (2, H, W) the fitted rigid motion's flow at frame-1 cells.
+        small_objects: also register the small objects (:func:`refine_small_objects`).
     """
     from flowcore.teacher import SEARCH_LABELS, teacher_flow
 
     fw = np.asarray(flow_fw_cells, dtype=np.float32)
+    ego = np.asarray(ego_flow_cells, np.float32)
     lab = teacher_flow(
-        image_1_u8, image_2_u8, np.asarray(ego_flow_cells, np.float32), fw,
-        np.asarray(flow_bw_cells, np.float32), SEARCH_LABELS,
-    )  # fmt: skip
+        image_1_u8, image_2_u8, ego, fw, np.asarray(flow_bw_cells, np.float32), SEARCH_LABELS
+    )
     decided = (lab.confidence > 0) | lab.moving
     flow = np.where(decided[None], lab.flow, fw).astype(np.float32)
-    return RefinedFlow(flow, lab.moving, int(lab.n_movers))
+    if not small_objects:
+        return RefinedFlow(flow, lab.moving, int(lab.n_movers))
+    small = refine_small_objects(image_1_u8, image_2_u8, flow, lab.moving, ego, fw)
+    return RefinedFlow(small.flow, small.moving, int(lab.n_movers) + small.n_objects)
+
+
+def _height_cost(image_1_u8, image_2_u8, rows, cols, flow_colrow, cap_u8: float = 85.0) -> float:
+    """Mean capped |h_1(x) - h_2(x + f(x))| (u8 units, nearest landing cell, an empty or
+    off-grid landing reads 0) over the cells (``rows``, ``cols``: (N,)) moved by
+    ``flow_colrow`` (2, N) cells: the cost of :func:`flowcore.teacher.register.register_cluster`."""
+    h, w = image_2_u8.shape
+    pc = np.floor(cols + flow_colrow[0] + 0.5).astype(np.int64)
+    pr = np.floor(rows + flow_colrow[1] + 0.5).astype(np.int64)
+    ok = (pc >= 0) & (pc < w) & (pr >= 0) & (pr < h)
+    h2 = np.zeros(len(rows), np.float32)
+    h2[ok] = image_2_u8[pr[ok], pc[ok]]
+    return float(np.minimum(np.abs(image_1_u8[rows, cols].astype(np.float32) - h2), cap_u8).mean())
+
+
+def refine_small_objects(
+    image_1_u8: np.ndarray,
+    image_2_u8: np.ndarray,
+    flow_cells: np.ndarray,
+    moving: np.ndarray,
+    ego_flow_cells: np.ndarray,
+    network_flow_cells: np.ndarray,
+) -> RefinedFlow:
+    """The small tall objects no mover holds, each registered on its own.
+
+    An object is an 8-connected set of tall cells (at least the teacher's 0.3 m) of
+    :data:`SMALL_OBJECT_CELLS` size with no cell in ``moving``. Its cells' shifts beyond the
+    ego flow are searched within :data:`SMALL_OBJECT_RADIUS_CELLS` of the network's mean
+    shift on it (:func:`flowcore.teacher.register.register_cluster`). It moves by the best
+    shift when that is not ambiguous, costs at most :data:`SMALL_OBJECT_MARGIN` of the ego
+    motion's cost and is at least :data:`SMALL_OBJECT_MIN_SHIFT_CELLS` long; otherwise its
+    cells take the ego flow (the network's flow on a few cells is noise: on twin 08's
+    pedestrians it points anywhere).
+
+    Args:
+        image_1_u8, image_2_u8: (H, W) uint8 max-height images, 0 = empty.
+        flow_cells: (2, H, W) the flow so far; moving: (H, W) bool, the movers so far.
+        ego_flow_cells, network_flow_cells: (2, H, W) the ego motion's and the network's flow.
+
+    Returns:
+        flow and movers with the small objects' cells set; n_objects: small movers found.
+    """
+    from flowcore.eval.baselines import MAX_HEIGHT_RANGE_M
+    from flowcore.teacher import SEARCH_LABELS
+    from flowcore.teacher.register import register_cluster
+
+    cut_u8 = SEARCH_LABELS.height_cut_m / MAX_HEIGHT_RANGE_M * 255.0
+    tol_u8 = SEARCH_LABELS.warp_tol_m / MAX_HEIGHT_RANGE_M * 255.0
+    labels, n = ndimage.label(image_1_u8 > cut_u8, structure=np.ones((3, 3), bool))
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    flow = np.array(flow_cells, dtype=np.float32, copy=True)
+    moving = np.array(moving, dtype=bool, copy=True)
+    lo, hi = SMALL_OBJECT_CELLS
+    n_objects = 0
+    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+        if sl is None or not lo <= sizes[k] <= hi:
+            continue
+        inside = labels[sl] == k
+        if moving[sl][inside].any():
+            continue
+        rows, cols = np.nonzero(inside)
+        rows, cols = rows + sl[0].start, cols + sl[1].start
+        ego = ego_flow_cells[:, rows, cols]
+        start = np.round((network_flow_cells[:, rows, cols] - ego).mean(axis=1))
+        fit = register_cluster(
+            image_1_u8, image_2_u8, rows, cols, ego + start[:, None],
+            radius=SMALL_OBJECT_RADIUS_CELLS, tol_u8=tol_u8,
+        )  # fmt: skip
+        shift = (start + fit.shift).astype(np.float32)
+        clear = not fit.ambiguous and fit.cost <= SMALL_OBJECT_MARGIN * _height_cost(
+            image_1_u8, image_2_u8, rows, cols, ego
+        )
+        if clear and np.hypot(*shift) >= SMALL_OBJECT_MIN_SHIFT_CELLS:
+            flow[:, rows, cols] = ego + shift[:, None]
+            moving[rows, cols] = True
+            n_objects += 1
+        else:
+            flow[:, rows, cols] = ego
+    return RefinedFlow(flow, moving, n_objects)
+
+
+def refined_static_cells(
+    max_height_1_m: np.ndarray,
+    occupancy_1: np.ndarray,
+    refined: RefinedFlow,
+    ego_flow_cells: np.ndarray,
+) -> np.ndarray:
+    """(H, W) bool: the cells the second ego pass registers: occupied, at least
+    :data:`EGO_MIN_HEIGHT_M` tall, held by no mover and refined to within
+    :data:`EGO_SECOND_PASS_RESIDUAL_CELLS` of the ego flow."""
+    residual = np.linalg.norm(np.asarray(refined.flow) - np.asarray(ego_flow_cells), axis=0)
+    return (
+        np.asarray(occupancy_1, bool)
+        & (np.asarray(max_height_1_m) >= EGO_MIN_HEIGHT_M)
+        & ~refined.moving
+        & (residual < EGO_SECOND_PASS_RESIDUAL_CELLS)
+    )
 
 
 def ego_cells(

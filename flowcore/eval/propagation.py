@@ -4,9 +4,14 @@ The paper moves "the first frame's labelled boxes by the mean flow of each objec
 and intersects them with the second frame's boxes. Choices made here (docs/metrics.md):
 
 - an object's cells are the cells whose centres lie inside its footprint (edges included)
-  and that are occupied in frame 1 (``occupancy_1 > 0``, e.g. the reflection count);
-  a box with no occupied cell falls back to every cell of its footprint, a box with no
-  cell at all (outside the grid) is not moved;
+  that hold the object in frame 1: occupied (``occupancy_1 > 0``, e.g. the reflection
+  count) and, where the max-height layer is given, at least :data:`OBJECT_MIN_HEIGHT_M`
+  above the ground. The ground returns inside a footprint are not the object's cells:
+  counting them moved boxes by a mix of the object's and the road's flow, and scored the
+  twin's ground-truth flow 89.0 % on twin 08's frames 0-60 where the object's cells alone
+  score 98.5 % (docs/metrics.md). A box with no such cell falls back to its occupied
+  cells, then to every cell of its footprint; a box with no cell at all (outside the
+  grid) is not moved;
 - translation only, as the paper words it: the yaw is kept unless ``yaw_delta_rad`` is given
   (pass the fitted ego rotation to turn boxes with the sensor frame); z is kept (top view);
 - baselines are the same call with other flows: :func:`zero_flow_cells` (boxes not moved)
@@ -22,6 +27,9 @@ import numpy as np
 from flowcore.eval.box_iou import bev_iou, box_corners_bev
 from flowcore.frame import Boxes
 from flowcore.grid.spec import GridSpec, flow_cells_to_metres
+
+# an object's cells reach at least this high above the ground (the teacher's height cut)
+OBJECT_MIN_HEIGHT_M = 0.3
 
 
 def box_footprint_cells(
@@ -45,23 +53,44 @@ def box_footprint_cells(
 @dataclass(frozen=True)
 class BoxFlow:
     """Per-box mean flow. mean_m: (K, 2) dx, dy metres; n_cells: (K,) cells averaged;
-    from_occupied: (K,) bool, False where the footprint fallback (or no cell) was used."""
+    from_occupied: (K,) bool, False where the footprint fallback (or no cell) was used;
+    from_object: (K,) bool, True where the object's tall cells were averaged."""
 
     mean_m: np.ndarray
     n_cells: np.ndarray
     from_occupied: np.ndarray
+    from_object: np.ndarray
+
+
+def object_cells(occupancy: np.ndarray, max_height_m: np.ndarray | None) -> np.ndarray:
+    """(H, W) bool: occupied cells at least :data:`OBJECT_MIN_HEIGHT_M` above the ground
+    (``max_height_m``: the (H, W) max-height layer); all occupied cells without it."""
+    occupied = np.asarray(occupancy) > 0
+    if max_height_m is None:
+        return occupied
+    return occupied & (np.asarray(max_height_m) >= OBJECT_MIN_HEIGHT_M)
 
 
 def mean_flow_in_boxes(
-    boxes: Boxes, flow_m: np.ndarray, occupancy: np.ndarray, spec: GridSpec
+    boxes: Boxes,
+    flow_m: np.ndarray,
+    occupancy: np.ndarray,
+    spec: GridSpec,
+    *,
+    max_height_m: np.ndarray | None = None,
 ) -> BoxFlow:
-    """Mean of (2, H, W) metric flow over each box's occupied cells (fallback: all its cells)."""
+    """Mean of (2, H, W) metric flow over each box's object cells (:func:`object_cells`;
+    fallback: its occupied cells, then all its cells)."""
     if flow_m.shape != (2, *spec.shape) or occupancy.shape != spec.shape:
         raise ValueError(
             f"expected flow (2,{spec.size},{spec.size}) and occupancy {spec.shape}, got {flow_m.shape} and {occupancy.shape}"
         )
+    if max_height_m is not None and np.shape(max_height_m) != spec.shape:
+        raise ValueError(f"expected max height {spec.shape}, got {np.shape(max_height_m)}")
+    tall = object_cells(occupancy, max_height_m) if max_height_m is not None else None
     k = len(boxes)
     mean, n, occ_used = np.zeros((k, 2)), np.zeros(k, np.int64), np.zeros(k, bool)
+    obj_used = np.zeros(k, bool)
     for i in range(k):
         rows, cols = box_footprint_cells(
             boxes.centre_lidar[i, :2],
@@ -71,12 +100,15 @@ def mean_flow_in_boxes(
             spec,
         )
         occupied = occupancy[rows, cols] > 0
-        if occupied.any():
+        if tall is not None and tall[rows, cols].any():
+            keep = tall[rows, cols]
+            rows, cols, occ_used[i], obj_used[i] = rows[keep], cols[keep], True, True
+        elif occupied.any():
             rows, cols, occ_used[i] = rows[occupied], cols[occupied], True
         n[i] = len(rows)
         if n[i]:
             mean[i] = flow_m[:, rows, cols].mean(axis=1)
-    return BoxFlow(mean, n, occ_used)
+    return BoxFlow(mean, n, occ_used, obj_used)
 
 
 def boxes_on_grid(boxes: Boxes, spec: GridSpec) -> np.ndarray:
@@ -121,6 +153,7 @@ def propagate_boxes(
     spec: GridSpec,
     *,
     yaw_delta_rad: float | np.ndarray = 0.0,
+    max_height_1_m: np.ndarray | None = None,
 ) -> Boxes:
     """Frame-1 boxes moved into frame-2 lidar coordinates by their mean flow.
 
@@ -130,12 +163,17 @@ def propagate_boxes(
         occupancy_1: (H, W) frame-1 occupancy (> 0 = occupied).
         spec: the grid of both.
         yaw_delta_rad: scalar or (K,) added to every yaw (default 0: translation only).
+        max_height_1_m: (H, W) frame-1 max-height layer (metres above the ground): the
+            object's cells are its tall occupied cells (:func:`object_cells`); None: all
+            its occupied cells.
 
     Returns:
         K boxes, same sizes, ids and classes, centres moved in x-y.
     """
     flow_m = flow_cells_to_metres(np.asarray(flow_2_from_1_cells, dtype=np.float64), spec.cell_m)
-    moved = mean_flow_in_boxes(boxes_1, flow_m, np.asarray(occupancy_1), spec)
+    moved = mean_flow_in_boxes(
+        boxes_1, flow_m, np.asarray(occupancy_1), spec, max_height_m=max_height_1_m
+    )
     centre = boxes_1.centre_lidar.astype(np.float64, copy=True)
     centre[:, :2] += moved.mean_m
     yaw = boxes_1.yaw_rad + np.broadcast_to(

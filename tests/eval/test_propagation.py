@@ -85,6 +85,31 @@ def test_only_occupied_cells_count_with_footprint_fallback():
     np.testing.assert_allclose(moved.centre_lidar[:, :2], [[5.15, 0], [-5, -0.45]], atol=1e-12)
 
 
+def test_ground_returns_inside_a_footprint_do_not_move_the_box():
+    # a car drives 4 rows (+0.6 m in x); its 12 tall cells carry that flow, the 30 road
+    # returns around it inside the same footprint carry the road's (zero) flow
+    b = boxes([[5, 0, 4, 2, 0], [-5, 0, 4, 2, 0]])
+    occ, height, flow = np.zeros(SPEC.shape), np.zeros(SPEC.shape), constant_flow(0.0, 0.0)
+    r, c = box_footprint_cells(np.array([5.0, 0.0]), 4, 2, 0.0, SPEC)
+    occ[r[:42], c[:42]] = 1
+    height[r[:12], c[:12]] = 1.4
+    flow[1, r[:12], c[:12]] = -4.0
+    r2, c2 = box_footprint_cells(np.array([-5.0, 0.0]), 4, 2, 0.0, SPEC)
+    occ[r2[:5], c2[:5]] = 1  # box 1: road returns only (low), flow 1 column
+    flow[0, r2[:5], c2[:5]] = 1.0
+    moved = propagate_boxes(b, flow, occ, SPEC, max_height_1_m=height)
+    # the object's cells alone: the full 0.6 m; box 1 falls back to its occupied cells
+    np.testing.assert_allclose(moved.centre_lidar[:, :2], [[5.6, 0], [-5, -0.15]], atol=1e-12)
+    bf = mean_flow_in_boxes(b, np.zeros((2, *SPEC.shape)), occ, SPEC, max_height_m=height)
+    assert bf.n_cells.tolist() == [12, 5]
+    assert bf.from_object.tolist() == [True, False] and bf.from_occupied.tolist() == [True, True]
+    # without the height layer the road's returns dilute the car's motion: 12/42 of 0.6 m
+    diluted = propagate_boxes(b, flow, occ, SPEC)
+    assert diluted.centre_lidar[0, 0] == pytest.approx(5.0 + 0.6 * 12 / 42)
+    with pytest.raises(ValueError, match="max height"):
+        mean_flow_in_boxes(b, np.zeros((2, *SPEC.shape)), occ, SPEC, max_height_m=height[:5])
+
+
 def test_box_outside_the_grid_stays_and_yaw_delta_turns():
     b = boxes([[100, 0, 4, 2, 0.1], [0, 0, 4, 2, 0.1]])
     moved = propagate_boxes(

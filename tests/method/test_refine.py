@@ -9,7 +9,13 @@ import pytest
 import torch
 
 from flowcore.pipeline import FlowPipeline
-from flowcore.refine import DEFAULT_REFINE, REFINE_MODES, check_refine_mode, refine_objects
+from flowcore.refine import (
+    DEFAULT_REFINE,
+    REFINE_MODES,
+    check_refine_mode,
+    refine_objects,
+    refine_small_objects,
+)
 
 
 def _car() -> np.ndarray:
@@ -60,6 +66,33 @@ def test_a_still_street_is_left_on_the_ego_flow():
     out = refine_objects(a, b, ego.copy(), -ego, ego)
     assert out.n_objects == 0 and not out.moving.any()
     np.testing.assert_array_equal(out.flow, ego)
+
+
+def test_a_walker_moves_and_a_post_stays_whatever_the_network_says():
+    # a pedestrian of 6 cells walks 1 row (0.15 m) beyond the ego motion of 3 columns; a post
+    # of 4 cells stands still. The network's flow on both is noise of a cell or two.
+    a, b = np.zeros((64, 64), np.uint8), np.zeros((64, 64), np.uint8)
+    walker = np.array([[120, 150], [170, 160], [140, 110]], np.uint8)
+    a[20:23, 20:22], b[21:24, 23:25] = walker, walker
+    post = np.array([[200, 90], [90, 200]], np.uint8)
+    a[40:42, 40:42], b[40:42, 43:45] = post, post
+    ego = np.zeros((2, 64, 64), np.float32)
+    ego[0] = 3.0
+    rng = np.random.default_rng(1)
+    net = ego + rng.normal(0.0, 1.2, ego.shape).astype(np.float32)
+    out = refine_small_objects(a, b, ego.copy(), np.zeros((64, 64), bool), ego, net)
+    assert out.n_objects == 1
+    w = a > 0
+    w[40:42, 40:42] = False
+    assert out.moving[w].all() and not out.moving[40:42, 40:42].any()
+    np.testing.assert_allclose(out.flow[0, w], 3.0, atol=0.2)
+    np.testing.assert_allclose(out.flow[1, w], 1.0, atol=0.2)
+    np.testing.assert_array_equal(out.flow[:, 40:42, 40:42], ego[:, 40:42, 40:42])
+    # a cell of the walker already held by a mover leaves the whole walker alone
+    held = np.zeros((64, 64), bool)
+    held[20, 20] = True
+    kept = refine_small_objects(a, b, net.copy(), held, ego, net)
+    np.testing.assert_array_equal(kept.flow[:, w], net[:, w])
 
 
 def test_refine_modes_are_checked():
