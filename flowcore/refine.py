@@ -15,17 +15,19 @@ on twin 08 is 1.5x the teacher's). After the rigid fit, the same rules that make
 teacher's labels (:func:`flowcore.teacher.flow.teacher_flow`, :data:`flowcore.teacher.SEARCH_LABELS`)
 are run with the network's flow in the place of DIS:
 
-- occupied cells the ego motion explains take the fitted ego flow exactly;
+- occupied cells the ego motion explains take the fitted ego flow exactly, and so do the
+  ground's cells whose every reflection lies at or below the ground estimate (empty in the
+  max-height image);
 - the tall cells whose network flow leaves the ego flow by more than 1.5 cells (and that
   the ego motion leaves unexplained) are clustered; each cluster, grown by 3 cells and by
   the small object it lies on, gets the one translation that best explains its heights in
   the other grid (:func:`flowcore.teacher.register.register_cluster`), when that
-  translation is clear;
-- every small tall object no mover holds (3-80 cells: pedestrians, cyclists, far cars,
-  whose few cells the clustering above never reaches) is registered on its own
+  translation is clear (and not on the search window's edge: :data:`REFINE_LABELS`);
+- every small tall object no mover holds (3-80 cells: cyclists, far cars, posts, whose
+  few cells the clustering above never reaches) is registered on its own
   (:func:`refine_small_objects`), starting from the network's mean flow on it: it moves
-  by the shift found when that shift explains its heights clearly better than the ego
-  motion, and takes the ego flow otherwise;
+  by the shift found when that shift is at least 2 cells and explains its heights much
+  better than the ego motion, and takes the ego flow otherwise;
 - every other cell (empty, doubted, an unclear cluster) keeps the network's flow.
 
 **The ego motion, second pass** (:func:`refined_static_cells`): in ``ego_objects`` the
@@ -63,13 +65,24 @@ EGO_STATIC_RESIDUAL_CELLS = 1.5
 # a refined cell must be to count as static
 EGO_SECOND_PASS_SIGMAS_CELLS = (0.5,)
 EGO_SECOND_PASS_RESIDUAL_CELLS = 0.5
-# refine_small_objects, chosen on twin 08 (docs/model.md): objects of this many tall cells,
-# searched within this many cells of the network's mean flow on them; a shift is taken when
-# it costs at most this share of the ego motion's cost and moves at least this far
+# refine_small_objects, chosen on twin 08 and held to the real scans (docs/model.md):
+# objects of this many tall cells, searched within this many cells of the network's mean
+# flow on them; a shift is taken when it costs at most this share of the ego motion's cost,
+# moves at least this far and explains at least this share of the object's cells
 SMALL_OBJECT_CELLS = (3, 80)
 SMALL_OBJECT_RADIUS_CELLS = 3
-SMALL_OBJECT_MARGIN = 0.8
-SMALL_OBJECT_MIN_SHIFT_CELLS = 0.5
+SMALL_OBJECT_MARGIN = 0.5
+SMALL_OBJECT_MIN_SHIFT_CELLS = 2.0
+SMALL_OBJECT_MIN_AGREE = 0.6
+
+
+def _refine_labels():
+    """The teacher's search labels with a search window's edge called unclear."""
+    from dataclasses import replace
+
+    from flowcore.teacher import SEARCH_LABELS
+
+    return replace(SEARCH_LABELS, edge_unclear=True)
 
 
 @dataclass(frozen=True)
@@ -80,6 +93,9 @@ class RefinedFlow:
     flow: np.ndarray
     moving: np.ndarray
     n_objects: int
+
+
+REFINE_LABELS = _refine_labels()
 
 
 def check_refine_mode(mode: str) -> str:
@@ -95,6 +111,7 @@ def refine_objects(
     flow_bw_cells: np.ndarray,
     ego_flow_cells: np.ndarray,
     *,
+    occupancy_1: np.ndarray | None = None,
     small_objects: bool = True,
 ) -> RefinedFlow:
     """The network's forward flow refined (module docstring).
@@ -106,16 +123,21 @@ def refine_objects(
         flow_bw_cells: (2, H, W) its f_{1<-2} at frame-2 cells (read only by the teacher's
             "fb" evidence; the search labels use the warp evidence).
         ego_flow_cells: (2, H, W) the fitted rigid motion's flow at frame-1 cells.
+        occupancy_1: (H, W) frame-1 occupancy (> 0: a reflection). Its cells that the image
+            shows empty (every reflection at or below the ground estimate) are ground: they
+            take the ego flow. None: the image's occupancy alone.
         small_objects: also register the small objects (:func:`refine_small_objects`).
     """
-    from flowcore.teacher import SEARCH_LABELS, teacher_flow
+    from flowcore.teacher import teacher_flow
 
     fw = np.asarray(flow_fw_cells, dtype=np.float32)
     ego = np.asarray(ego_flow_cells, np.float32)
     lab = teacher_flow(
-        image_1_u8, image_2_u8, ego, fw, np.asarray(flow_bw_cells, np.float32), SEARCH_LABELS
+        image_1_u8, image_2_u8, ego, fw, np.asarray(flow_bw_cells, np.float32), REFINE_LABELS
     )
     decided = (lab.confidence > 0) | lab.moving
+    if occupancy_1 is not None:
+        decided |= (np.asarray(occupancy_1) > 0) & (np.asarray(image_1_u8) == 0) & ~lab.moving
     flow = np.where(decided[None], lab.flow, fw).astype(np.float32)
     if not small_objects:
         return RefinedFlow(flow, lab.moving, int(lab.n_movers))
@@ -151,9 +173,12 @@ def refine_small_objects(
     ego flow are searched within :data:`SMALL_OBJECT_RADIUS_CELLS` of the network's mean
     shift on it (:func:`flowcore.teacher.register.register_cluster`). It moves by the best
     shift when that is not ambiguous, costs at most :data:`SMALL_OBJECT_MARGIN` of the ego
-    motion's cost and is at least :data:`SMALL_OBJECT_MIN_SHIFT_CELLS` long; otherwise its
-    cells take the ego flow (the network's flow on a few cells is noise: on twin 08's
-    pedestrians it points anywhere).
+    motion's cost, is at least :data:`SMALL_OBJECT_MIN_SHIFT_CELLS` long and leaves at
+    least :data:`SMALL_OBJECT_MIN_AGREE` of the object's cells within the teacher's
+    tolerance; otherwise its cells take the ego flow (the network's flow on a few cells is
+    noise: on twin 08's pedestrians it points anywhere). The thresholds are strict because
+    most small tall objects are still: on twin 08 about 100 per pair, 3 of them moving, and
+    the slow real scans have about 130; looser ones invented 16-42 movers per real pair.
 
     Args:
         image_1_u8, image_2_u8: (H, W) uint8 max-height images, 0 = empty.
@@ -193,6 +218,7 @@ def refine_small_objects(
         clear = not fit.ambiguous and fit.cost <= SMALL_OBJECT_MARGIN * _height_cost(
             image_1_u8, image_2_u8, rows, cols, ego
         )
+        clear &= fit.agree >= SMALL_OBJECT_MIN_AGREE
         if clear and np.hypot(*shift) >= SMALL_OBJECT_MIN_SHIFT_CELLS:
             flow[:, rows, cols] = ego + shift[:, None]
             moving[rows, cols] = True

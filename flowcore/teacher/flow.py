@@ -65,6 +65,10 @@ class TeacherConfig:
     # static: measured on twin 08 (every 11th pair of 0-100), it takes 62 % of the wrong
     # "confident static" labels off moving cells for 1.3 % of the static ones
     doubt_tall_residual: bool = True
+    # "search": a best shift on the search window's edge is unclear (the minimum may lie
+    # outside it; on twin 09 frame 20 a parked car beside the ego was "registered" 12 cells
+    # off this way). Off in the teacher's labels (t8 trained on them), on in flowcore.refine
+    edge_unclear: bool = False
 
     def __post_init__(self) -> None:
         for name in (
@@ -85,7 +89,7 @@ class TeacherConfig:
                 or v < 0
             ):
                 raise ValueError(f"teacher.{name} must be a finite number >= 0, got {v!r}")
-        for name in ("unexplained", "claim_objects", "doubt_tall_residual"):
+        for name in ("unexplained", "claim_objects", "doubt_tall_residual", "edge_unclear"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"teacher.{name} must be a bool, got {getattr(self, name)!r}")
         if self.mover_flow not in ("median", "dis", "search"):
@@ -269,6 +273,9 @@ def teacher_flow(
                 )  # fmt: skip
                 med, agree_search = fit.shift, fit.agree
                 unclear = fit.ambiguous or fit.cost > config.search_margin * fit.cost_ego
+                if config.edge_unclear:
+                    r = config.search_radius_cells
+                    unclear |= bool(np.abs(np.round(fit.shift)).max() >= r)
                 if unclear and np.hypot(*med) >= config.move_cells:
                     continue  # moved, but not clearly: no label
             else:

@@ -68,31 +68,37 @@ def test_a_still_street_is_left_on_the_ego_flow():
     np.testing.assert_array_equal(out.flow, ego)
 
 
-def test_a_walker_moves_and_a_post_stays_whatever_the_network_says():
-    # a pedestrian of 6 cells walks 1 row (0.15 m) beyond the ego motion of 3 columns; a post
-    # of 4 cells stands still. The network's flow on both is noise of a cell or two.
+def test_a_cyclist_moves_and_a_post_stays_whatever_the_network_says():
+    # a cyclist of 8 cells rides 3 rows (0.45 m) beyond the ego motion of 3 columns; a post
+    # of 4 cells stands still; a walker of 4 cells steps 1 row, below the 2-cell threshold.
+    # The network's flow on all three is noise of a cell or two.
     a, b = np.zeros((64, 64), np.uint8), np.zeros((64, 64), np.uint8)
-    walker = np.array([[120, 150], [170, 160], [140, 110]], np.uint8)
-    a[20:23, 20:22], b[21:24, 23:25] = walker, walker
+    rider = np.array([[120, 150], [170, 160], [140, 110], [90, 130]], np.uint8)
+    a[20:24, 20:22], b[23:27, 23:25] = rider, rider
     post = np.array([[200, 90], [90, 200]], np.uint8)
     a[40:42, 40:42], b[40:42, 43:45] = post, post
+    walker = np.array([[100, 180], [180, 100]], np.uint8)
+    a[40:42, 10:12], b[41:43, 13:15] = walker, walker
     ego = np.zeros((2, 64, 64), np.float32)
     ego[0] = 3.0
     rng = np.random.default_rng(1)
     net = ego + rng.normal(0.0, 1.2, ego.shape).astype(np.float32)
-    out = refine_small_objects(a, b, ego.copy(), np.zeros((64, 64), bool), ego, net)
+    out = refine_small_objects(a, b, net.copy(), np.zeros((64, 64), bool), ego, net)
     assert out.n_objects == 1
-    w = a > 0
-    w[40:42, 40:42] = False
-    assert out.moving[w].all() and not out.moving[40:42, 40:42].any()
-    np.testing.assert_allclose(out.flow[0, w], 3.0, atol=0.2)
-    np.testing.assert_allclose(out.flow[1, w], 1.0, atol=0.2)
-    np.testing.assert_array_equal(out.flow[:, 40:42, 40:42], ego[:, 40:42, 40:42])
-    # a cell of the walker already held by a mover leaves the whole walker alone
+    r = np.zeros((64, 64), bool)
+    r[20:24, 20:22] = True
+    assert out.moving[r].all() and out.moving.sum() == r.sum()
+    np.testing.assert_allclose(out.flow[0, r], 3.0, atol=0.2)
+    np.testing.assert_allclose(out.flow[1, r], 3.0, atol=0.2)
+    for still in (np.s_[40:42, 40:42], np.s_[40:42, 10:12]):  # both take the ego flow
+        np.testing.assert_array_equal(out.flow[(slice(None), *still)], ego[(slice(None), *still)])
+    empty = a == 0
+    np.testing.assert_array_equal(out.flow[:, empty], net[:, empty])  # no object: kept
+    # a cell of the cyclist already held by a mover leaves the whole cyclist alone
     held = np.zeros((64, 64), bool)
     held[20, 20] = True
     kept = refine_small_objects(a, b, net.copy(), held, ego, net)
-    np.testing.assert_array_equal(kept.flow[:, w], net[:, w])
+    np.testing.assert_array_equal(kept.flow[:, r], net[:, r])
 
 
 def test_refine_modes_are_checked():
