@@ -74,6 +74,12 @@ SMALL_OBJECT_RADIUS_CELLS = 3
 SMALL_OBJECT_MARGIN = 0.5
 SMALL_OBJECT_MIN_SHIFT_CELLS = 2.0
 SMALL_OBJECT_MIN_AGREE = 0.6
+# refine_mover_shifts, chosen on twin 08 (docs/model.md): movers of at least this many tall
+# cells, Gauss-Newton on images smoothed this much, a change of at most this many cells
+MOVER_SUBCELL_MIN_CELLS = 8
+MOVER_SUBCELL_SIGMA_CELLS = 0.5
+MOVER_SUBCELL_ITERATIONS = 5
+MOVER_SUBCELL_MAX_CHANGE_CELLS = 1.0
 
 
 def _refine_labels():
@@ -142,10 +148,91 @@ def refine_objects(
     if not small_objects:
         return RefinedFlow(flow, lab.moving, int(lab.n_movers))
     small = refine_small_objects(image_1_u8, image_2_u8, flow, lab.moving, ego, fw)
-    return RefinedFlow(small.flow, small.moving, int(lab.n_movers) + small.n_objects)
+    flow = refine_mover_shifts(image_1_u8, image_2_u8, small.flow, small.moving, ego)
+    return RefinedFlow(flow, small.moving, int(lab.n_movers) + small.n_objects)
 
 
-def _height_cost(image_1_u8, image_2_u8, rows, cols, flow_colrow, cap_u8: float = 85.0) -> float:
+def refine_mover_shifts(
+    image_1_u8: np.ndarray,
+    image_2_u8: np.ndarray,
+    flow_cells: np.ndarray,
+    moving: np.ndarray,
+    ego_flow_cells: np.ndarray,
+) -> np.ndarray:
+    """(2, H, W) ``flow_cells`` with each mover's shift refined below the cell.
+
+    The registration's shift is an integer search with a parabola through the costs of
+    nearest-cell landings. Here each 8-connected set of ``moving`` cells with at least
+    :data:`MOVER_SUBCELL_MIN_CELLS` tall cells gets Gauss-Newton steps on a translation,
+    on the images smoothed at :data:`MOVER_SUBCELL_SIGMA_CELLS` (bilinear, Huber 0.05 m),
+    from its tall cells' mean shift beyond ``ego_flow_cells``. The new shift is kept when
+    it is within :data:`MOVER_SUBCELL_MAX_CHANGE_CELLS` of the start and lowers the mean
+    absolute height difference there; all the set's cells move by the change.
+    """
+    from flowcore.eval.baselines import MAX_HEIGHT_RANGE_M
+
+    flow = np.array(flow_cells, dtype=np.float32, copy=True)
+    labels, n = ndimage.label(np.asarray(moving, bool), structure=np.ones((3, 3), bool))
+    if n == 0:
+        return flow
+    cut_u8 = EGO_MIN_HEIGHT_M / MAX_HEIGHT_RANGE_M * 255.0
+    huber_u8 = 0.05 / MAX_HEIGHT_RANGE_M * 255.0
+    s1 = ndimage.gaussian_filter(np.asarray(image_1_u8, np.float64), MOVER_SUBCELL_SIGMA_CELLS)
+    s2 = ndimage.gaussian_filter(np.asarray(image_2_u8, np.float64), MOVER_SUBCELL_SIGMA_CELLS)
+    g_row, g_col = np.gradient(s2)
+    tall = np.asarray(image_1_u8) > cut_u8
+
+    def cost(rows, cols, at_rows, at_cols):
+        at = np.stack([at_rows, at_cols])
+        return float(np.abs(ndimage.map_coordinates(s2, at, order=1) - s1[rows, cols]).mean())
+
+    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+        if sl is None:
+            continue
+        members = labels[sl] == k
+        rows, cols = np.nonzero(members & tall[sl])
+        if len(rows) < MOVER_SUBCELL_MIN_CELLS:
+            continue
+        rows, cols = rows + sl[0].start, cols + sl[1].start
+        ego = np.asarray(ego_flow_cells)[:, rows, cols].astype(np.float64)
+        start = (flow[:, rows, cols] - ego).mean(axis=1).astype(np.float64)
+        shift = start.copy()
+        v1 = s1[rows, cols]
+        for _ in range(MOVER_SUBCELL_ITERATIONS):
+            at_r, at_c = rows + ego[1] + shift[1], cols + ego[0] + shift[0]
+            at = np.stack([at_r, at_c])
+            r = ndimage.map_coordinates(s2, at, order=1) - v1
+            J = np.stack(
+                [
+                    ndimage.map_coordinates(g_col, at, order=1),
+                    ndimage.map_coordinates(g_row, at, order=1),
+                ],
+                axis=-1,
+            )
+            w = np.minimum(1.0, huber_u8 / np.maximum(np.abs(r), 1e-9))
+            Jw = J * w[:, None]
+            step = -np.linalg.solve(Jw.T @ J + 1e-6 * np.eye(2), Jw.T @ r)
+            if not np.all(np.isfinite(step)) or np.abs(step).max() > 2.0:
+                shift = np.full(2, np.nan)  # ran off: keep the registration's shift
+                break
+            shift += step
+            if np.abs(step).max() < 1e-3:
+                break
+        change = shift - start
+        if not np.all(np.isfinite(change)) or np.hypot(*change) > MOVER_SUBCELL_MAX_CHANGE_CELLS:
+            continue
+        if cost(rows, cols, rows + ego[1] + shift[1], cols + ego[0] + shift[0]) >= cost(
+            rows, cols, rows + ego[1] + start[1], cols + ego[0] + start[0]
+        ):
+            continue
+        all_rows, all_cols = np.nonzero(members)
+        flow[:, all_rows + sl[0].start, all_cols + sl[1].start] += change[:, None].astype(
+            np.float32
+        )
+    return flow
+
+
+def height_cost(image_1_u8, image_2_u8, rows, cols, flow_colrow, cap_u8: float = 85.0) -> float:
     """Mean capped |h_1(x) - h_2(x + f(x))| (u8 units, nearest landing cell, an empty or
     off-grid landing reads 0) over the cells (``rows``, ``cols``: (N,)) moved by
     ``flow_colrow`` (2, N) cells: the cost of :func:`flowcore.teacher.register.register_cluster`."""
@@ -215,7 +302,7 @@ def refine_small_objects(
             radius=SMALL_OBJECT_RADIUS_CELLS, tol_u8=tol_u8,
         )  # fmt: skip
         shift = (start + fit.shift).astype(np.float32)
-        clear = not fit.ambiguous and fit.cost <= SMALL_OBJECT_MARGIN * _height_cost(
+        clear = not fit.ambiguous and fit.cost <= SMALL_OBJECT_MARGIN * height_cost(
             image_1_u8, image_2_u8, rows, cols, ego
         )
         clear &= fit.agree >= SMALL_OBJECT_MIN_AGREE

@@ -66,8 +66,9 @@ class TeacherConfig:
     # "confident static" labels off moving cells for 1.3 % of the static ones
     doubt_tall_residual: bool = True
     # "search": a best shift on the search window's edge is unclear (the minimum may lie
-    # outside it; on twin 09 frame 20 a parked car beside the ego was "registered" 12 cells
-    # off this way). Off in the teacher's labels (t8 trained on them), on in flowcore.refine
+    # outside it; on twin 09 frame 20 an agent standing still beside the ego was
+    # "registered" 12 cells off this way). Off in the teacher's labels (t8 trained on
+    # them), on in flowcore.refine
     edge_unclear: bool = False
 
     def __post_init__(self) -> None:

@@ -13,6 +13,7 @@ from flowcore.refine import (
     DEFAULT_REFINE,
     REFINE_MODES,
     check_refine_mode,
+    refine_mover_shifts,
     refine_objects,
     refine_small_objects,
 )
@@ -99,6 +100,29 @@ def test_a_cyclist_moves_and_a_post_stays_whatever_the_network_says():
     held[20, 20] = True
     kept = refine_small_objects(a, b, net.copy(), held, ego, net)
     np.testing.assert_array_equal(kept.flow[:, r], net[:, r])
+
+
+def test_a_movers_shift_is_refined_below_the_cell():
+    # a smooth roof (heights up to 2.4 m) moves 2.4 columns and -0.3 rows beyond the ego
+    # motion of 1 column; the registration said 2 columns and 0 rows
+    rows, cols = np.mgrid[0:64, 0:64].astype(np.float64)
+
+    def roof(c0, r0):
+        h = 2.4 * np.exp(-(((cols - c0) / 4.0) ** 2 + ((rows - r0) / 2.5) ** 2))
+        return np.clip(h / 3.0 * 255.0, 0, 255).astype(np.uint8)
+
+    a, b = roof(30.0, 30.0), roof(30.0 + 1.0 + 2.4, 30.0 - 0.3)
+    ego = np.zeros((2, 64, 64), np.float32)
+    ego[0] = 1.0
+    moving = a > 0.3 / 3.0 * 255.0
+    flow = ego.copy()
+    flow[0, moving] += 2.0
+    out = refine_mover_shifts(a, b, flow, moving, ego)
+    np.testing.assert_allclose(out[0, moving] - 1.0, 2.4, atol=0.1)
+    np.testing.assert_allclose(out[1, moving], -0.3, atol=0.1)
+    np.testing.assert_array_equal(out[:, ~moving], flow[:, ~moving])  # only the mover
+    # no mover: nothing changes
+    np.testing.assert_array_equal(refine_mover_shifts(a, b, flow, np.zeros_like(moving), ego), flow)
 
 
 def test_refine_modes_are_checked():
