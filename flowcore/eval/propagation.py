@@ -8,8 +8,8 @@ and intersects them with the second frame's boxes. Choices made here (docs/metri
   count) and, where the max-height layer is given, at least :data:`OBJECT_MIN_HEIGHT_M`
   above the ground. The ground returns inside a footprint are not the object's cells:
   counting them moved boxes by a mix of the object's and the road's flow, and scored the
-  twin's ground-truth flow 89.0 % on twin 08's frames 0-60 where the object's cells alone
-  score 98.5 % (docs/metrics.md). A box with no such cell falls back to its occupied
+  twin's ground-truth flow 87.9 % on twin 09's frames 0-300 where the object's cells
+  alone score 96.6 % (docs/metrics.md). A box with no such cell falls back to its occupied
   cells, then to every cell of its footprint; a box with no cell at all (outside the
   grid) is not moved;
 - translation only, as the paper words it: the yaw is kept unless ``yaw_delta_rad`` is given
