@@ -28,6 +28,7 @@ are run with the network's flow in the place of DIS:
   (:func:`refine_small_objects`), starting from the network's mean flow on it: it moves
   by the shift found when that shift is at least 2 cells and explains its heights much
   better than the ego motion, and takes the ego flow otherwise;
+- every mover's shift is then refined below the cell (:func:`refine_mover_shifts`);
 - every other cell (empty, doubted, an unclear cluster) keeps the network's flow.
 
 **The ego motion, second pass** (:func:`refined_static_cells`): in ``ego_objects`` the
