@@ -41,12 +41,14 @@ ego motion, the registration the movers' translations. Pure numpy, (H, W) grids.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage
 
 from flowcore.grid.spec import GridSpec
+from flowcore.teacher import SEARCH_LABELS, teacher_flow
+from flowcore.teacher.register import register_cluster
 
 # the modes of FlowPipeline.refine: "none"; "objects" (the flow only); "ego_objects" (the
 # ego motion first, then the flow on the refined ego motion), what the shipped pipeline runs
@@ -83,15 +85,6 @@ MOVER_SUBCELL_ITERATIONS = 5
 MOVER_SUBCELL_MAX_CHANGE_CELLS = 1.0
 
 
-def _refine_labels():
-    """The teacher's search labels with a search window's edge called unclear."""
-    from dataclasses import replace
-
-    from flowcore.teacher import SEARCH_LABELS
-
-    return replace(SEARCH_LABELS, edge_unclear=True)
-
-
 @dataclass(frozen=True)
 class RefinedFlow:
     """flow: (2, H, W) float32 cells (d_col, d_row) at frame-1 cells; moving: (H, W) bool,
@@ -102,7 +95,8 @@ class RefinedFlow:
     n_objects: int
 
 
-REFINE_LABELS = _refine_labels()
+# the teacher's search labels with a best shift on the search window's edge called unclear
+REFINE_LABELS = replace(SEARCH_LABELS, edge_unclear=True)
 
 
 def check_refine_mode(mode: str) -> str:
@@ -135,8 +129,6 @@ def refine_objects(
             take the ego flow. None: the image's occupancy alone.
         small_objects: also register the small objects (:func:`refine_small_objects`).
     """
-    from flowcore.teacher import teacher_flow
-
     fw = np.asarray(flow_fw_cells, dtype=np.float32)
     ego = np.asarray(ego_flow_cells, np.float32)
     lab = teacher_flow(
@@ -277,11 +269,9 @@ def refine_small_objects(
         flow and movers with the small objects' cells set; n_objects: small movers found.
     """
     from flowcore.eval.baselines import MAX_HEIGHT_RANGE_M
-    from flowcore.teacher import SEARCH_LABELS
-    from flowcore.teacher.register import register_cluster
 
-    cut_u8 = SEARCH_LABELS.height_cut_m / MAX_HEIGHT_RANGE_M * 255.0
-    tol_u8 = SEARCH_LABELS.warp_tol_m / MAX_HEIGHT_RANGE_M * 255.0
+    cut_u8 = REFINE_LABELS.height_cut_m / MAX_HEIGHT_RANGE_M * 255.0
+    tol_u8 = REFINE_LABELS.warp_tol_m / MAX_HEIGHT_RANGE_M * 255.0
     labels, n = ndimage.label(image_1_u8 > cut_u8, structure=np.ones((3, 3), bool))
     sizes = np.bincount(labels.ravel(), minlength=n + 1)
     flow = np.array(flow_cells, dtype=np.float32, copy=True)
