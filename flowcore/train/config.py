@@ -322,6 +322,32 @@ class TeacherTrainConfig:
 
 
 @dataclass(frozen=True)
+class MimicConfig:
+    """Not in the paper: a student learns a frozen network's flow (knowledge
+    distillation, Hinton et al. 2015; :mod:`flowcore.train.mimic`). With a ``network``
+    checkpoint (a path, or "default" for the shipped one), every step adds ``weight`` x
+    the multi-scale EPE between the student's flows and that network's flows of the same
+    (blurred) pair, both directions, every cell, each level against the same level. It
+    stacks with the other terms (``teacher`` included): the student can be narrower than
+    the network it copies (issue 19), and the label-free teacher keeps teaching it.
+    null network: off."""
+
+    network: str | None = None
+    weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_number("mimic.weight", self.weight, lo=0.0, hi=1e6)
+        if self.network is not None and (not isinstance(self.network, str) or not self.network):
+            raise ValueError(
+                f"mimic.network must be a checkpoint path or null, got {self.network!r}"
+            )
+
+    @property
+    def enabled(self) -> bool:
+        return self.network is not None
+
+
+@dataclass(frozen=True)
 class RunConfig:
     seed: int = 0
     log_every: int = 1
@@ -380,6 +406,7 @@ class TrainConfig:
     proxy: ProxyConfig = field(default_factory=ProxyConfig)
     distill: DistillConfig = field(default_factory=DistillConfig)
     teacher: TeacherTrainConfig = field(default_factory=TeacherTrainConfig)
+    mimic: MimicConfig = field(default_factory=MimicConfig)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:

@@ -65,6 +65,7 @@ def ship_checkpoint(
     checkpoint: str = "final.pt",
     dest_dir: Path = CHECKPOINT_DIR,
     tile_cells: int | None = None,
+    max_displacement: int | None = None,
 ) -> Path:
     """Copy a training run's weights into the package as the default checkpoint.
 
@@ -73,6 +74,9 @@ def ship_checkpoint(
     run's full training config, the step reached and the source file. Both atomically.
     ``tile_cells``: the inference tile chosen on validation, stored in the checkpoint
     (``FlowPipeline.from_checkpoint`` uses it; None: the window + 16 rule).
+    ``max_displacement``: ship the network with its correlation window narrowed to this
+    many conv3 cells (:func:`flowcore.model.surgery.narrow_correlation`; recorded as
+    ``correlation_narrowed_from`` in the record).
     ``python -m flowcore.train.default RUN_DIR [CHECKPOINT]`` does the same.
     """
     from flowcore.train.checkpoint import load_model, save_checkpoint
@@ -84,11 +88,25 @@ def ship_checkpoint(
     config = load_train_config(run_dir / "config.yaml")
     if config.model != ckpt.model_config:
         raise FlowvizError(f"{src}: its model config differs from {run_dir / 'config.yaml'}")
+    model_config = ckpt.model_config
+    record_extra = {k: ckpt.extra[k] for k in ("averaged_from",) if k in ckpt.extra}
+    if max_displacement is not None and max_displacement != model_config.max_displacement:
+        import dataclasses
+
+        from flowcore.model import build_model
+        from flowcore.model.surgery import narrow_correlation
+
+        narrow = dataclasses.replace(model_config, max_displacement=int(max_displacement))
+        state = narrow_correlation(model.state_dict(), model_config, narrow)
+        model = build_model(narrow)
+        model.load_state_dict(state)
+        record_extra["correlation_narrowed_from"] = model_config.max_displacement
+        model_config = narrow
     dest_dir.mkdir(parents=True, exist_ok=True)
     out = save_checkpoint(
         dest_dir / DEFAULT_NAME,
         model,
-        ckpt.model_config,
+        model_config,
         half=True,
         loss_config=train_config_to_dict(config)["loss"],
         step=ckpt.extra.get("step"),
@@ -96,7 +114,6 @@ def ship_checkpoint(
         crop_cells=config.data.crop_cells,
         **({"tile_cells": int(tile_cells)} if tile_cells else {}),
     )
-    record_extra = {k: ckpt.extra[k] for k in ("averaged_from",) if k in ckpt.extra}
     if tile_cells:
         record_extra["tile_cells"] = int(tile_cells)
     write_ship_record(
@@ -112,5 +129,13 @@ if __name__ == "__main__":  # pragma: no cover - a maintainer's command
     ap.add_argument("run_dir")
     ap.add_argument("checkpoint", nargs="?", default="final.pt")
     ap.add_argument("--tile-cells", type=int, default=None)
+    ap.add_argument("--max-displacement", type=int, default=None)
     a = ap.parse_args()
-    print(ship_checkpoint(a.run_dir, checkpoint=a.checkpoint, tile_cells=a.tile_cells))
+    print(
+        ship_checkpoint(
+            a.run_dir,
+            checkpoint=a.checkpoint,
+            tile_cells=a.tile_cells,
+            max_displacement=a.max_displacement,
+        )
+    )

@@ -137,12 +137,10 @@ def _train(
             )
         if config.run.init_checkpoint is not None:
             # every rank loads the same file, so DDP starts from identical weights
-            init = load_checkpoint(
-                _checkpoint_path(config.run.init_checkpoint), expect_model=config.model
-            )
-            model.load_state_dict(init.model_state)
+            model.load_state_dict(init_state(config.run.init_checkpoint, config.model))
     net = DistributedDataParallel(model) if info.enabled else model
     teacher = _load_teacher(config, dev) if config.distill.enabled else None
+    mimic_net = _load_frozen(config.mimic.network, dev) if config.mimic.enabled else None
 
     if info.is_main:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -227,6 +225,10 @@ def _train(
             if teacher is not None:
                 result = _with_distill(
                     result, flows_fw, teacher, dbatch, g1b, occ1, sigma, config, dev
+                )
+            if mimic_net is not None:
+                result = _with_mimic(
+                    result, flows_fw, flows_bw, mimic_net, g1b, g2b, config, use_bf16
                 )
         opt.zero_grad(set_to_none=True)
         if not _all_finite(result.total, info):
@@ -320,12 +322,63 @@ class _StepResult:
 
 def _load_teacher(config: TrainConfig, dev) -> torch.nn.Module:
     """The distillation teacher (:class:`flowcore.train.config.DistillConfig`), frozen."""
+    return _load_frozen(config.distill.teacher, dev)
+
+
+def _load_frozen(path: str, dev) -> torch.nn.Module:
+    """The network of checkpoint ``path`` (or "default"), frozen, in eval mode."""
     from flowcore.train.checkpoint import load_model
 
-    teacher, _ = load_model(_checkpoint_path(config.distill.teacher))
-    for p in teacher.parameters():
+    net, _ = load_model(_checkpoint_path(path))
+    for p in net.parameters():
         p.requires_grad_(False)
-    return teacher.to(dev).eval()
+    return net.to(dev).eval()
+
+
+def _with_mimic(
+    result, flows_fw, flows_bw, network, g1b, g2b, config: TrainConfig, use_bf16: bool
+) -> _StepResult:
+    """``result`` plus ``mimic.weight`` x the multi-scale EPE of both directions' flows to
+    the frozen ``network``'s flows of the same pair (:mod:`flowcore.train.mimic`)."""
+    from flowcore.train.mimic import mimic_epe
+
+    with torch.no_grad(), torch.autocast(g1b.device.type, dtype=torch.bfloat16, enabled=use_bf16):
+        net_fw, net_bw = network.forward_pair(g1b, g2b)
+    net_fw = [f.float() for f in net_fw]
+    net_bw = [f.float() for f in net_bw]
+    pyramid, hw = config.loss.pyramid_weights, tuple(g1b.shape[-2:])
+    loss_fw, epe_fw = mimic_epe(flows_fw, net_fw, pyramid, hw)
+    loss_bw, epe_bw = mimic_epe(flows_bw, net_bw, pyramid, hw)
+    loss = (loss_fw + loss_bw) / 2
+    terms = {
+        **result.terms,
+        "mimic": loss.detach(),
+        "mimic_epe_cells": ((epe_fw[0] + epe_bw[0]) / 2).detach(),
+    }
+    return _StepResult(result.total + config.mimic.weight * loss, terms)
+
+
+def init_state(path: str, model_config) -> dict:
+    """The weights a run starts from: checkpoint ``path`` (or "default") for
+    ``model_config``. A checkpoint whose network differs only by a wider correlation window
+    is narrowed to it (:func:`flowcore.model.surgery.narrow_correlation`); any other
+    difference raises CheckpointError naming it."""
+    from flowcore.model.surgery import narrow_correlation
+
+    init = load_checkpoint(_checkpoint_path(path))
+    if init.model_config == model_config:
+        return init.model_state
+    try:
+        state = narrow_correlation(init.model_state, init.model_config, model_config)
+    except ValueError:
+        load_checkpoint(init.path, expect_model=model_config)  # raises, naming the difference
+        raise
+    print(
+        f"flowviz train: {init.path}: correlation window narrowed from "
+        f"{init.model_config.max_displacement} to {model_config.max_displacement} conv3 cells",
+        file=sys.stderr,
+    )
+    return state
 
 
 def _checkpoint_path(path: str):

@@ -13,6 +13,8 @@ import pytest
 import torch
 from toy_sequence import ToySequence
 
+from flowcore.model import build_model
+from flowcore.model.surgery import narrow_correlation
 from flowcore.train.augment import sample_augmentation
 from flowcore.train.checkpoint import CheckpointError, load_checkpoint, load_model
 from flowcore.train.config import AugmentConfig, load_train_config
@@ -118,3 +120,33 @@ def test_checkpoint_trained_on_windows_infers_on_tiles(tmp_path, config):
     fw_t, _ = pipe.infer(x1, x2)
     fw_w, _ = whole.infer(x1, x2)
     assert fw_t.shape == fw_w.shape == (1, 2, 128, 128) and torch.isfinite(fw_t).all()
+
+
+def test_init_checkpoint_with_a_wider_correlation_is_narrowed(tmp_path, config):
+    wide_cfg = dataclasses.replace(config.model, max_displacement=8)
+    narrow_cfg = dataclasses.replace(config.model, max_displacement=4)
+    wide = dataclasses.replace(config, model=wide_cfg)
+    run = train(wide, tmp_path / "a", steps=1, progress=False, source=_source(wide))
+    cfg = dataclasses.replace(
+        config,
+        model=narrow_cfg,
+        run=dataclasses.replace(config.run, init_checkpoint=str(run.final_checkpoint)),
+    )
+    second = train(cfg, tmp_path / "b", steps=1, progress=False, source=_source(cfg))
+    start, _ = load_model(run.final_checkpoint)
+    narrowed = build_model(narrow_cfg)
+    narrowed.load_state_dict(narrow_correlation(start.state_dict(), wide_cfg, narrow_cfg))
+    assert second.initial_params_sha256 == parameter_sha256(narrowed)
+    assert load_checkpoint(second.final_checkpoint).model_config == narrow_cfg
+
+
+def test_init_checkpoint_with_a_narrower_correlation_is_refused(tmp_path, config):
+    narrow = dataclasses.replace(
+        config, model=dataclasses.replace(config.model, max_displacement=4)
+    )
+    run = train(narrow, tmp_path / "a", steps=1, progress=False, source=_source(narrow))
+    cfg = dataclasses.replace(
+        config, run=dataclasses.replace(config.run, init_checkpoint=str(run.final_checkpoint))
+    )
+    with pytest.raises(CheckpointError, match="another model configuration"):
+        train(cfg, tmp_path / "b", steps=1, progress=False, source=_source(cfg))

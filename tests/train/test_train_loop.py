@@ -217,3 +217,27 @@ def test_ship_checkpoint_writes_half_weights_with_a_record(tmp_path, config):
     tiled = ship_checkpoint(run, dest_dir=tmp_path / "pkg2", tile_cells=64)
     assert FlowPipeline.from_checkpoint(tiled).tile_cells == 64
     assert FlowPipeline.from_checkpoint(tiled, tile_cells=None).tile_cells is None
+
+
+def test_ship_checkpoint_narrows_the_correlation_window(tmp_path, config):
+    import dataclasses
+
+    from flowcore.model.surgery import CONV3_1_WEIGHT, kept_displacement_channels
+    from flowcore.train.default import ship_checkpoint
+
+    wide_cfg = dataclasses.replace(
+        config, model=dataclasses.replace(config.model, max_displacement=8)
+    )
+    run = tmp_path / "run"
+    train(wide_cfg, run, steps=1, progress=False, source=_source(wide_cfg))
+    out = ship_checkpoint(run, dest_dir=tmp_path / "pkg", max_displacement=4)
+    shipped = load_checkpoint(out)
+    wide = load_checkpoint(run / "final.pt")
+    assert shipped.model_config == dataclasses.replace(wide_cfg.model, max_displacement=4)
+    record = json.loads((tmp_path / "pkg" / "default.json").read_text())
+    assert record["correlation_narrowed_from"] == 8
+    idx = kept_displacement_channels(wide.model_config, shipped.model_config)
+    w_wide, w_narrow = wide.model_state[CONV3_1_WEIGHT], shipped.model_state[CONV3_1_WEIGHT]
+    redir = w_wide.shape[1] - wide.model_config.corr_channels
+    kept = torch.cat([w_wide[:, :redir], w_wide[:, redir:][:, idx]], 1)
+    assert torch.equal(w_narrow, kept.half().float())
