@@ -225,16 +225,23 @@ def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
     PyTorch eager fp32 with the previous shipped call (both directions as a batch of two
     through the encoder, on the previous shipped tiles,
     :data:`flowcore.bench.runtimes.PREVIOUS_TILE_CELLS`, whatever the checkpoint's own
-    tile), interleaved: the ratio of the runtime, tile and staging choices."""
+    tile) and the previous shipped architecture
+    (:func:`flowcore.bench.runtimes.previous_network`: the +-20 correlation window),
+    interleaved: the ratio of the architecture, runtime, tile and staging choices."""
     import torch
 
-    from flowcore.bench.runtimes import PREVIOUS_TILE_CELLS
+    from flowcore.bench.runtimes import (
+        PREVIOUS_MAX_DISPLACEMENT,
+        PREVIOUS_TILE_CELLS,
+        previous_network,
+    )
     from flowcore.losses import upsample_flow
     from flowcore.model.staged import GridEncodings, StagedPair
     from flowcore.model.tiling import tiled_flow
 
     pipeline = state.pipeline()
     model = pipeline.model
+    previous_model = previous_network(model, pipeline.model_config)
     pairs = []
     for i in frames:
         g1 = pipeline.grids(state.frame(seq, i - 1))
@@ -244,7 +251,7 @@ def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
     def previous(a, b):
         def flow_fn(x, y):
             with torch.inference_mode():
-                return upsample_flow(model(x, y)[0].float(), x.shape[-2:])
+                return upsample_flow(previous_model(x, y)[0].float(), x.shape[-2:])
 
         return tiled_flow(
             flow_fn, a, b, tile=PREVIOUS_TILE_CELLS, overlap=pipeline.tile_overlap_cells
@@ -281,7 +288,13 @@ def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
             jump.append(forward_first(a, b, grid_1_encoded=False))
             step.append(forward_first(a, b, grid_1_encoded=True))
     out = {
-        "name": "PyTorch eager fp32, model(cat(a, b), cat(b, a)) on the previous tiles",
+        "name": (
+            "PyTorch eager fp32, model(cat(a, b), cat(b, a)) on the previous tiles, the "
+            "previous architecture (+-20 correlation window)"
+        ),
+        "reference_max_displacement": max(
+            pipeline.model_config.max_displacement, PREVIOUS_MAX_DISPLACEMENT
+        ),
         "reference_tile_cells": PREVIOUS_TILE_CELLS,
         "served_tile_cells": pipeline.tile_cells,
         "served_ms": _median(served),

@@ -37,6 +37,7 @@ from flowcore.refine import (
     refine_objects,
     refined_static_cells,
 )
+from flowcore.train.blur import blur_layers
 
 
 @dataclass(frozen=True)
@@ -188,6 +189,11 @@ class FlowPipeline:
     # Test-time refinement after the network's rigid fit (flowcore.refine, REFINE_MODES):
     # "ego_objects" (what from_checkpoint gives, DEFAULT_REFINE), "objects" or "none"
     refine: str = "none"
+    # Gaussian blur (sigma in cells, 0 = none) of the network's inputs, as the network saw
+    # its inputs in training (the run's final blur.sigma_end_cells; the checkpoint records
+    # it as input_blur_sigma_cells). Only the network sees it: the grids, the losses and the
+    # refinement keep the sharp layers.
+    input_blur_sigma_cells: float = 0.0
     # encoder features of the last grids (flowcore.model.staged), shared by the copies:
     # stepping forward, frame i's grid is encoded once for the pairs (i-1, i) and (i, i+1)
     encodings: GridEncodings = field(default_factory=GridEncodings, repr=False, compare=False)
@@ -224,6 +230,8 @@ class FlowPipeline:
                 else default_tile_cells(extra.get("crop_cells"), model.total_stride)
             )
         kwargs.setdefault("refine", DEFAULT_REFINE)
+        # the blur the network's inputs had in training (checked by load_checkpoint)
+        kwargs.setdefault("input_blur_sigma_cells", float(extra.get("input_blur_sigma_cells", 0.0)))
         return cls(model=model, model_config=ckpt.model_config, checkpoint_path=path, **kwargs)
 
     @classmethod
@@ -265,10 +273,19 @@ class FlowPipeline:
         ``precision``, ``requested_runtime``, ``fallback_reason`` where it fell back)."""
         return dict(self.runner().describe())
 
+    def network_input(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C, H, W) layers as the network reads them: blurred by
+        ``input_blur_sigma_cells`` (zero padding: no returns outside the grid)."""
+        if self.input_blur_sigma_cells <= 0:
+            return x
+        return blur_layers(x, self.input_blur_sigma_cells)
+
     @torch.inference_mode()
     def infer(self, x1: torch.Tensor, x2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Full-resolution forward and backward flow (B, 2, H, W) in cells."""
+        """Full-resolution forward and backward flow (B, 2, H, W) in cells of the layers
+        x1, x2 (blurred here by :meth:`network_input`)."""
         runner = self.runner()
+        x1, x2 = self.network_input(x1), self.network_input(x2)
 
         def pair_fn(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
             fw, bw = runner(a, b)  # finest level, both directions
@@ -304,8 +321,8 @@ class FlowPipeline:
             return fw, Deferred.ready(bw)
         staged = StagedPair(
             self.model,
-            x1,
-            x2,
+            self.network_input(x1),
+            self.network_input(x2),
             tile=self.tile_cells,
             overlap=self.tile_overlap_cells,
             bf16=self.bf16_autocast,

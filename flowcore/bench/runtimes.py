@@ -10,8 +10,10 @@ grids; the result says which.
 Variants (each where it can run here; a skipped one says why):
 
 - ``eager_fp32_reference``: the previous shipped path, ``model(cat(a, b), cat(b, a))``
-  (the encoder runs on each grid twice), PyTorch eager fp32: the reference of the ratios
-  and of the flow differences;
+  (the encoder runs on each grid twice), PyTorch eager fp32, on the previous shipped
+  architecture (:func:`previous_network`: FlowNetC's +-20 correlation window, the served
+  weights with zeros on the displacements the narrowing dropped, so the same flow at
+  the old cost): the reference of the ratios and of the flow differences;
 - ``pytorch_fp32``: ``forward_pair`` (each grid through the encoder once), eager fp32;
 - ``pytorch_bf16``: the same under bf16 autocast (only where the CPU has bf16 units);
 - ``pytorch_fp32_forward_first``: the app's first image after a jump
@@ -51,6 +53,27 @@ from flowcore.model.tiling import split_tiles
 CALIBRATION_SEQUENCE = "08"
 # the tiles of the network shipped until 2026-12-23 (3 x 3 of 160 on the 400-cell grid)
 PREVIOUS_TILE_CELLS = 160
+# the correlation window of the network shipped until 2026-12-24 (FlowNetC's, in conv3 cells)
+PREVIOUS_MAX_DISPLACEMENT = 20
+
+
+def previous_network(model: torch.nn.Module, config) -> torch.nn.Module:
+    """``model`` in the architecture shipped until 2026-12-24: widened to FlowNetC's
+    +-20 correlation window with zero weights on the added displacements
+    (:func:`flowcore.model.surgery.widen_correlation`), so it gives ``model``'s flow at
+    the previous network's cost. ``model`` itself where its window is that wide already."""
+    import dataclasses
+
+    from flowcore.model import build_model
+    from flowcore.model.surgery import widen_correlation
+
+    if config.max_displacement >= PREVIOUS_MAX_DISPLACEMENT or not hasattr(model, "encode"):
+        return model
+    wide_config = dataclasses.replace(config, max_displacement=PREVIOUS_MAX_DISPLACEMENT)
+    wide = build_model(wide_config)
+    state = {k: v.float() for k, v in model.state_dict().items()}
+    wide.load_state_dict(widen_correlation(state, config, wide_config))
+    return wide.eval()
 
 
 class _Skip(Exception):
@@ -157,6 +180,7 @@ def time_runtimes(*, repeats: int = 5, calibration_pairs: int = 8, compile: bool
         "threads": torch.get_num_threads(),
         "cpu_fast_bf16": cpu_has_fast_bf16(),
         "reference": "eager_fp32_reference",
+        "reference_max_displacement": max(config.max_displacement, PREVIOUS_MAX_DISPLACEMENT),
         "workloads": {},
     }
     if tile != PREVIOUS_TILE_CELLS and hasattr(model, "encode"):
@@ -247,10 +271,11 @@ def _time_workload(
     fns: dict[str, Callable[[], tuple]] = {}
     skipped: dict[str, str] = {}
     build_s: dict[str, float] = {}
+    previous = previous_network(model, config)
 
     def eager_reference():
         with torch.inference_mode():
-            flows = model(torch.cat([a, b]), torch.cat([b, a]))
+            flows = previous(torch.cat([a, b]), torch.cat([b, a]))
         return flows[0][:n], flows[0][n:]
 
     fns["eager_fp32_reference"] = eager_reference

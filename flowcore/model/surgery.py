@@ -79,3 +79,23 @@ def narrow_correlation(
         [weight[:, :redir], weight[:, redir:][:, torch.tensor(idx)]], dim=1
     ).contiguous()
     return out
+
+
+def widen_correlation(
+    state: dict[str, torch.Tensor], narrow: ModelConfig, wide: ModelConfig
+) -> dict[str, torch.Tensor]:
+    """The inverse of :func:`narrow_correlation`: ``narrow``'s weights in a ``wide``
+    network, with zero weights on the displacements it adds, so that the wide network
+    gives the narrow one's flow (up to float summation order) at the wide one's cost.
+    ``flowviz bench`` times the network shipped before the narrowing this way.
+    """
+    idx = kept_displacement_channels(wide, narrow)
+    if CONV3_1_WEIGHT not in state:
+        raise ValueError(f"state has no {CONV3_1_WEIGHT}: not a FlowNetC state_dict")
+    weight = state[CONV3_1_WEIGHT]
+    redir = weight.shape[1] - narrow.corr_channels
+    corr = weight.new_zeros(weight.shape[0], wide.corr_channels, *weight.shape[2:])
+    corr[:, torch.tensor(idx)] = weight[:, redir:]
+    out = dict(state)
+    out[CONV3_1_WEIGHT] = torch.cat([weight[:, :redir], corr], dim=1).contiguous()
+    return out

@@ -135,7 +135,8 @@ def check_tensor_dict(path: Path, what: str, state: dict) -> None:
 
 def check_extra(path: Path, payload: dict) -> None:
     """CheckpointError for a recorded field of the wrong type or range (``crop_cells``,
-    ``step``, ``name``, ``optimizer``), so that no later use of it fails."""
+    ``step``, ``name``, ``optimizer``, ``input_blur_sigma_cells``), so that no later use of
+    it fails."""
     crop = payload.get("crop_cells")
     if crop is not None and (isinstance(crop, bool) or not isinstance(crop, int) or crop < 16):
         raise CheckpointError(
@@ -147,6 +148,14 @@ def check_extra(path: Path, payload: dict) -> None:
     name = payload.get("name")
     if name is not None and not isinstance(name, str):
         raise CheckpointError(f"{path}: name in checkpoint must be a string, got {name!r}"[:200])
+    blur = payload.get("input_blur_sigma_cells")
+    if blur is not None and (
+        isinstance(blur, bool) or not isinstance(blur, (int, float)) or not 0 <= blur <= 16
+    ):
+        raise CheckpointError(
+            f"{path}: input_blur_sigma_cells in checkpoint must be a number of cells in "
+            f"[0, 16], got {blur!r}"[:200]
+        )
     opt = payload.get("optimizer")
     if opt is not None and not (
         isinstance(opt, dict) and isinstance(opt.get("state"), dict) and "param_groups" in opt

@@ -66,6 +66,7 @@ def ship_checkpoint(
     dest_dir: Path = CHECKPOINT_DIR,
     tile_cells: int | None = None,
     max_displacement: int | None = None,
+    input_blur_sigma_cells: float | None = None,
 ) -> Path:
     """Copy a training run's weights into the package as the default checkpoint.
 
@@ -76,7 +77,9 @@ def ship_checkpoint(
     (``FlowPipeline.from_checkpoint`` uses it; None: the window + 16 rule).
     ``max_displacement``: ship the network with its correlation window narrowed to this
     many conv3 cells (:func:`flowcore.model.surgery.narrow_correlation`; recorded as
-    ``correlation_narrowed_from`` in the record).
+    ``correlation_narrowed_from`` in the record). ``input_blur_sigma_cells``: the blur
+    the pipeline gives the network's inputs (``FlowPipeline.input_blur_sigma_cells``;
+    normally the run's final ``blur.sigma_end_cells``, chosen on validation); None: none.
     ``python -m flowcore.train.default RUN_DIR [CHECKPOINT]`` does the same.
     """
     from flowcore.train.checkpoint import load_model, save_checkpoint
@@ -113,9 +116,16 @@ def ship_checkpoint(
         name=config.name,
         crop_cells=config.data.crop_cells,
         **({"tile_cells": int(tile_cells)} if tile_cells else {}),
+        **(
+            {"input_blur_sigma_cells": float(input_blur_sigma_cells)}
+            if input_blur_sigma_cells
+            else {}
+        ),
     )
     if tile_cells:
         record_extra["tile_cells"] = int(tile_cells)
+    if input_blur_sigma_cells:
+        record_extra["input_blur_sigma_cells"] = float(input_blur_sigma_cells)
     write_ship_record(
         out, src, ckpt.extra.get("step"), train_config_to_dict(config), extra=record_extra
     )
@@ -130,6 +140,7 @@ if __name__ == "__main__":  # pragma: no cover - a maintainer's command
     ap.add_argument("checkpoint", nargs="?", default="final.pt")
     ap.add_argument("--tile-cells", type=int, default=None)
     ap.add_argument("--max-displacement", type=int, default=None)
+    ap.add_argument("--input-blur", type=float, default=None, metavar="SIGMA_CELLS")
     a = ap.parse_args()
     print(
         ship_checkpoint(
@@ -137,5 +148,6 @@ if __name__ == "__main__":  # pragma: no cover - a maintainer's command
             checkpoint=a.checkpoint,
             tile_cells=a.tile_cells,
             max_displacement=a.max_displacement,
+            input_blur_sigma_cells=a.input_blur,
         )
     )

@@ -76,6 +76,30 @@ def test_runtime_table_times_the_staged_first_image_beside_the_reference():
         assert rows[k]["flow_max_abs_diff_cells"] < 1e-4
 
 
+def test_a_narrowed_network_is_timed_against_the_previous_wide_architecture():
+    """With a +-4 correlation window the reference is the +-20 architecture carrying the
+    same weights (zeros on the added displacements): the same flow at the old cost."""
+    from flowcore.bench.runtimes import PREVIOUS_MAX_DISPLACEMENT, _time_workload, previous_network
+    from flowcore.model import build_model
+
+    cfg = ModelConfig(width_mult=0.125, reduced_field=True, max_displacement=4)
+    torch.manual_seed(0)
+    model = build_model(cfg).eval()
+    with torch.no_grad():
+        for name, w in model.decoder.named_parameters():
+            if "predict" in name:
+                w.normal_(0.0, 0.05)
+    wide = previous_network(model, cfg)
+    assert wide.context_encoder.layers["conv3_1"][0].in_channels == 4 + 441
+    assert PREVIOUS_MAX_DISPLACEMENT == 20
+    a, b = torch.rand(2, 5, 64, 64), torch.rand(2, 5, 64, 64)
+    rows = _time_workload(model, cfg, a, b, 1, [], None, None, compile=False)["rows"]
+    assert rows["pytorch_fp32"]["flow_max_abs_diff_cells"] < 1e-4
+    assert rows["pytorch_fp32"]["flow_max_abs_diff_cells"] >= 0
+    with torch.no_grad():
+        assert model(a, b)[0].abs().max() > 0.01  # a flow to agree on
+
+
 def test_tile_choice_times_the_checkpoints_tiles_beside_the_previous_ones():
     """A checkpoint shipped with another tile is timed against the previous 160-cell tiles
     in the same run: 2 x 2 tiles of 208 on a 400-cell grid against 3 x 3 of 160."""

@@ -14,6 +14,7 @@ from flowcore.model.surgery import (
     CONV3_1_WEIGHT,
     kept_displacement_channels,
     narrow_correlation,
+    widen_correlation,
 )
 
 WIDE = ModelConfig(width_mult=0.125, reduced_field=True, max_displacement=8, corr_stride=2)
@@ -67,3 +68,17 @@ def test_the_input_state_is_not_changed():
 def test_other_changes_are_refused(narrow, match):
     with pytest.raises(ValueError, match=match):
         narrow_correlation(build_model(WIDE).state_dict(), WIDE, narrow)
+
+
+def test_widening_with_zeros_gives_the_narrow_flow_and_narrowing_undoes_it():
+    torch.manual_seed(2)
+    narrow = build_model(NARROW).double().eval()
+    state = {k: torch.randn_like(v) * 0.1 for k, v in narrow.state_dict().items()}
+    narrow.load_state_dict(state)
+    wide = build_model(WIDE).double().eval()
+    wide.load_state_dict(widen_correlation(state, NARROW, WIDE), strict=True)
+    g1, g2 = torch.rand(1, 5, 64, 64).double(), torch.rand(1, 5, 64, 64).double()
+    with torch.no_grad():
+        torch.testing.assert_close(wide(g1, g2)[0], narrow(g1, g2)[0], rtol=1e-9, atol=1e-9)
+    back = narrow_correlation(widen_correlation(state, NARROW, WIDE), WIDE, NARROW)
+    assert all(torch.equal(back[k], state[k]) for k in state)
