@@ -1,8 +1,10 @@
 """The viser 3D scene: scan, textured grid, flow arrows, trajectories, ego axes, boxes.
 
 Everything is drawn in the current frame's lidar frame (see :mod:`app.viewer.geometry` for
-why); nodes are replaced in place under fixed names, so a frame change is one batch of
-messages and clients joining later get the latest scene.
+why); nodes live under fixed names and a frame change updates their buffers in place (one
+batch of messages; clients joining later get the latest scene). Creating a node again
+instead cost a third of a redraw (viser builds each new handle's property table from
+type hints: docs/app.md, "The cached switch").
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ ESTIMATED_RGB = (255, 170, 0)
 REFERENCE_RGB = (235, 235, 235)
 KISS_ICP_RGB = (77, 171, 247)  # without reference poses: KISS-ICP's odometry, as on the page
 POINT_COLOURINGS = ("height", "motion mask")
+GROUND_Z_KEPT = 8  # results whose ground height is kept (scrubbing back and forth)
 
 
 @dataclass(frozen=True)
@@ -65,7 +68,37 @@ class SceneView:
         server.initial_camera.look_at = (8.0, 0.0, -1.5)
         self.scene.add_frame("/ego", axes_length=2.0, axes_radius=0.08)
         self._labels: dict[str, viser.LabelHandle] = {}
+        # the line-segment, point-cloud and image nodes by path, updated in place
+        self._nodes: dict[str, object] = {}
+        # the ground height of the last few results: (result, z), newest last
+        self._ground_z_of: list[tuple[PairResult, float]] = []
         self.drawn_frame: int | None = None
+
+    def _lines(self, path: str, segs: np.ndarray, colours, *, thickness: float = 3.0) -> None:
+        """Line segments (N, 2, 3) at ``path`` with colours (N, 2, 3) or one RGB; N = 0
+        hides the node."""
+        node = self._nodes.get(path)
+        if len(segs) == 0:
+            if node is not None:
+                node.visible = False
+            else:  # viser wants at least one segment: an invisible stub
+                self._nodes[path] = self.scene.add_line_segments(
+                    path,
+                    np.zeros((1, 2, 3), np.float32),
+                    (0, 0, 0),
+                    thickness=thickness,
+                    thickness_units="screen",
+                    visible=False,
+                )
+            return
+        if node is None:
+            self._nodes[path] = self.scene.add_line_segments(
+                path, segs, colours, thickness=thickness, thickness_units="screen"
+            )
+            return
+        node.points = np.asarray(segs, dtype=np.float32)
+        node.colors = np.asarray(colours, dtype=np.uint8)
+        node.visible = True
 
     def draw(
         self,
@@ -80,14 +113,20 @@ class SceneView:
         (:func:`scan_layer`), ``ground_rgb`` the grid texture (None without a pair)."""
         with self.server.atomic():
             xyz, rgb = scan
-            self.scene.add_point_cloud(
-                "/scan",
-                xyz,
-                rgb,
-                point_size=options.point_size,
-                precision="float32",
-                point_shape="circle",
-            )
+            cloud = self._nodes.get("/scan")
+            if cloud is None:
+                self._nodes["/scan"] = self.scene.add_point_cloud(
+                    "/scan",
+                    xyz,
+                    rgb,
+                    point_size=options.point_size,
+                    precision="float32",
+                    point_shape="circle",
+                )
+            else:
+                cloud.points = np.asarray(xyz, dtype=np.float32)
+                cloud.colors = np.asarray(rgb, dtype=np.uint8)
+                cloud.point_size = options.point_size
             self._draw_ground(result, ground_rgb)
             self._draw_arrows(result, options)
             self._draw_trajectories(index, trajectory)
@@ -95,41 +134,50 @@ class SceneView:
         self.drawn_frame = index
 
     def _ground_z(self, result: PairResult) -> float:
+        """The median ground height under frame 2 (m, lidar frame), once per result."""
+        for seen, value in self._ground_z_of:
+            if seen is result:
+                return value
         z = result.grid_2.ground_z_lidar
         finite = z[np.isfinite(z)]
-        return float(np.median(finite)) if finite.size else -1.73
+        value = float(np.median(finite)) if finite.size else -1.73
+        self._ground_z_of = [*self._ground_z_of[-(GROUND_Z_KEPT - 1) :], (result, value)]
+        return value
 
     def _draw_ground(self, result: PairResult | None, image: np.ndarray | None) -> None:
+        node = self._nodes.get("/ground")
         if result is None or image is None:
-            self.scene.add_frame("/ground", show_axes=False, visible=False)
+            if node is not None:
+                node.visible = False
             return
         extent = result.spec.extent_m
-        self.scene.add_image(
-            "/ground",
-            image,
-            render_width=extent,
-            render_height=extent,
-            format="jpeg",
-            jpeg_quality=90,
-            wxyz=g.wxyz_from_R(g.R_LIDAR_FROM_IMAGE_PLANE),
-            position=(0.0, 0.0, self._ground_z(result) - 0.05),
-            cast_shadow=False,
-            receive_shadow=False,
-        )
+        position = (0.0, 0.0, self._ground_z(result) - 0.05)
+        if node is None or (node.render_width, node.render_height) != (extent, extent):
+            if node is not None:
+                node.remove()
+            self._nodes["/ground"] = self.scene.add_image(
+                "/ground",
+                image,
+                render_width=extent,
+                render_height=extent,
+                format="jpeg",
+                jpeg_quality=90,
+                wxyz=g.wxyz_from_R(g.R_LIDAR_FROM_IMAGE_PLANE),
+                position=position,
+                cast_shadow=False,
+                receive_shadow=False,
+            )
+            return
+        node.image = image
+        node.position = position
+        node.visible = True
 
     def _draw_arrows(self, result: PairResult | None, options: SceneOptions) -> None:
         if result is None or not options.show_arrows:
             segs, cols = np.zeros((0, 2, 3), np.float32), np.zeros((0, 2, 3), np.uint8)
         else:
             segs, cols = g.flow_arrows(result, z_m=self._ground_z(result) + 0.3)
-        if len(segs) == 0:  # viser wants at least one segment; draw an invisible stub
-            self.scene.add_line_segments(
-                "/flow_arrows", np.zeros((1, 2, 3), np.float32), (0, 0, 0), visible=False
-            )
-            return
-        self.scene.add_line_segments(
-            "/flow_arrows", segs, cols, thickness=3.0, thickness_units="screen"
-        )
+        self._lines("/flow_arrows", segs, cols, thickness=3.0)
 
     def _draw_trajectories(self, index: int, trajectory: TrajectoryView | None) -> None:
         if trajectory is None:
@@ -151,22 +199,27 @@ class SceneView:
         ):
             path = f"/trajectory/{name}"
             if track is None or len(track.frames) < 2:
-                self.scene.add_frame(path, show_axes=False, visible=False)
+                self._lines(path, np.zeros((0, 2, 3), np.float32), rgb)
                 continue
             pts = g.to_frame(T_current_from_lidar0, track.positions)
-            self.scene.add_line_segments(
-                path, g.polyline(pts), rgb, thickness=4.0, thickness_units="screen"
-            )
+            self._lines(path, g.polyline(pts), rgb, thickness=4.0)
         if len(est.frames) >= 1:
             every = max(1, len(est.frames) // 40)
             T = T_current_from_lidar0 @ est.T_lidar0_from_lidar[::every]
-            self.scene.add_batched_axes(
-                "/trajectory/estimated_axes",
-                batched_wxyzs=np.stack([g.wxyz_from_R(Ti[:3, :3]) for Ti in T]),
-                batched_positions=T[:, :3, 3].astype(np.float32),
-                axes_length=1.0,
-                axes_radius=0.05,
-            )
+            wxyzs = np.stack([g.wxyz_from_R(Ti[:3, :3]) for Ti in T]).astype(np.float32)
+            positions = T[:, :3, 3].astype(np.float32)
+            axes = self._nodes.get("/trajectory/estimated_axes")
+            if axes is None:
+                self._nodes["/trajectory/estimated_axes"] = self.scene.add_batched_axes(
+                    "/trajectory/estimated_axes",
+                    batched_wxyzs=wxyzs,
+                    batched_positions=positions,
+                    axes_length=1.0,
+                    axes_radius=0.05,
+                )
+            else:
+                axes.batched_wxyzs = wxyzs
+                axes.batched_positions = positions
 
     def _draw_boxes(self, result: PairResult | None) -> None:
         sets: dict[str, Boxes] = (
@@ -179,16 +232,7 @@ class SceneView:
             }
         )
         for name, boxes in sets.items():
-            segs = g.box_segments(boxes)
-            path = f"/boxes/{name}"
-            if len(segs) == 0:
-                self.scene.add_line_segments(
-                    path, np.zeros((1, 2, 3), np.float32), (0, 0, 0), visible=False
-                )
-                continue
-            self.scene.add_line_segments(
-                path, segs, BOX_COLOURS[name], thickness=2.5, thickness_units="screen"
-            )
+            self._lines(f"/boxes/{name}", g.box_segments(boxes), BOX_COLOURS[name], thickness=2.5)
         # One label node per track id, moved while the track stays in view: moving a node is
         # cheaper than creating one, and a node's text never has to change.
         current = sets["current"]

@@ -153,3 +153,23 @@ def test_the_point_colours_have_a_legend(viewer):
     for rgb in (MOVING_RGB, STATIC_RGB):
         assert "#{:02x}{:02x}{:02x}".format(*rgb) in text
     assert "moving" in text and "static" in text and "height" in text
+
+
+def test_a_frame_change_updates_the_scene_nodes_in_place(viewer, state):
+    """The scan, ground, arrows and boxes keep their nodes across frames (updated, not
+    created again) and carry the new frame's buffers; a pair without boxes hides them."""
+    state.set_current(frame=2)
+    viewer.redraw()
+    nodes = dict(viewer.scene._nodes)
+    assert {"/scan", "/ground", "/flow_arrows", "/boxes/current"} <= set(nodes)
+    scan_2 = np.array(nodes["/scan"].points)
+    state.set_current(frame=5)
+    viewer.redraw()
+    assert viewer.scene.drawn_frame == 5
+    assert all(viewer.scene._nodes[k] is v for k, v in nodes.items())
+    scan_5 = np.array(viewer.scene._nodes["/scan"].points)
+    expected, _ = viewer._scan(state.current.seq, 5, state.pair(state.current.seq, 5), "height")
+    np.testing.assert_array_equal(scan_5, expected)
+    assert scan_5.shape != scan_2.shape or not np.array_equal(scan_5, scan_2)
+    viewer.scene._draw_boxes(None)  # no pair: every box set hidden, not removed
+    assert all(not viewer.scene._nodes[f"/boxes/{k}"].visible for k in ("last", "current"))
