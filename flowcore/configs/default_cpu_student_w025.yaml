@@ -1,9 +1,11 @@
 # s1 of docs/campaign.md (issue 19): a student at width 0.25 with the +-4 correlation
-# window, a quarter of the shipped network's multiply-accumulates, trained from scratch
-# on the t8 recipe (the label-free teacher's labels and the paper's objective) plus the
-# shipped network's own flows, level by level (mimic: flowcore/train/mimic.py). The same
-# data, augmentation, teacher and seed as t8/t9, so it reads the same sample store.
-#   flowviz train --config default_cpu_student_w025 --out runs/s1
+# window, a quarter of the shipped network's multiply-accumulates. It starts from the
+# shipped network cut to width 0.25 (each layer's strongest channels,
+# flowcore.model.surgery.narrow_width; from scratch it had not moved after 550 steps) and
+# trains on the t8 recipe (the label-free teacher's labels and the paper's objective) plus
+# the shipped network's own flows, level by level (mimic: flowcore/train/mimic.py). The
+# same data, augmentation, teacher and seed as t8/t9, so it reads the same sample store.
+#   flowviz train --config default_cpu_student_w025 --out runs/s2
 name: default_cpu_student_w025
 model: {in_channels: 5, width_mult: 0.25, reduced_field: true, half_res: false, max_displacement: 4}
 loss: {w_data: 1.0, w_motion: 0.0, w_spatial: 0.003, w_mask_reg: 1.0, use_occlusion: false, use_motion: true, use_spatial: true}
@@ -14,4 +16,4 @@ augment: {enabled: true, rotation_deg: 10.0, translation_m: 3.5, relative_rotati
 schedule: {batch_size: 4, lr: 2.0e-04, lr_constant_epochs: 52, lr_halve_every_epochs: 10, epochs: 52, max_steps: 12000, weight_decay: 0.0}
 teacher: {enabled: true, weight: 1.0, margin_cells: 32, max_motion_disagreement_m: 0.25, mover_weight: 5.0, labels: {mover_flow: search, claim_objects: true, grow_cells: 3}}
 mimic: {network: default, weight: 1.0}
-run: {seed: 3, log_every: 1, checkpoint_every: 25, num_threads: 1, keep_every: 250, bf16: auto}
+run: {seed: 3, log_every: 1, checkpoint_every: 25, num_threads: 1, keep_every: 100, init_checkpoint: default, bf16: auto}

@@ -99,3 +99,111 @@ def widen_correlation(
     out = dict(state)
     out[CONV3_1_WEIGHT] = torch.cat([weight[:, :redir], corr], dim=1).contiguous()
     return out
+
+
+def _out_dim(key: str) -> int:
+    """The output-channel axis of a weight: 1 for up-convolutions (in, out, k, k), else 0."""
+    return 1 if ".deconv." in key or ".upflow." in key else 0
+
+
+def narrow_width(
+    state: dict[str, torch.Tensor], wide: ModelConfig, narrow: ModelConfig
+) -> dict[str, torch.Tensor]:
+    """``state`` of a ``wide`` network cut to the channels of a narrower ``narrow`` one
+    (structured pruning): every convolution keeps its output channels of largest L1
+    weight norm, in their order, and every layer reads the kept channels of what it
+    reads (the concatenations of FlowNetC's context input and decoder included). The
+    2 flow channels and the correlation's displacement channels are kept whole.
+
+    A start for a narrower student (:mod:`flowcore.train.mimic`), not a network of its
+    own: the correlation averages over the kept conv3 channels, so its values change, and
+    the student needs training to work. Raises ValueError unless only ``width_mult``
+    differs, ``narrow``'s being the smaller.
+    """
+    from flowcore.model.flownetc import build_model
+
+    others = {
+        f.name: (getattr(wide, f.name), getattr(narrow, f.name))
+        for f in dataclasses.fields(ModelConfig)
+        if f.name != "width_mult" and getattr(wide, f.name) != getattr(narrow, f.name)
+    }
+    if others:
+        raise ValueError(f"only width_mult may differ to narrow a network, also differ: {others}")
+    if narrow.width_mult > wide.width_mult:
+        raise ValueError(
+            f"cannot widen a network ({wide.width_mult} -> {narrow.width_mult}): the new "
+            f"channels have no weights"
+        )
+    model = build_model(narrow)
+    target = model.state_dict()
+    if set(target) != set(state):
+        raise ValueError("state does not belong to a FlowNetC of this configuration")
+    keep: dict[str, torch.Tensor] = {}  # layer weight key -> kept output channels
+
+    def kept(key: str) -> torch.Tensor:
+        if key not in keep:
+            w = state[key]
+            dim = _out_dim(key)
+            n = target[key].shape[dim]
+            norms = w.abs().sum(dim=[d for d in range(w.ndim) if d != dim])
+            keep[key] = torch.sort(torch.topk(norms, n).indices).values
+        return keep[key]
+
+    def cat(*parts: tuple[torch.Tensor, int]) -> torch.Tensor:
+        """Indices into a concatenation of pieces (kept indices, wide size)."""
+        out, offset = [], 0
+        for idx, size in parts:
+            out.append(idx + offset)
+            offset += size
+        return torch.cat(out)
+
+    def everything(n: int) -> tuple[torch.Tensor, int]:
+        return torch.arange(n), n
+
+    def piece(key: str) -> tuple[torch.Tensor, int]:
+        return kept(key), state[key].shape[_out_dim(key)]
+
+    feature = [f"feature_encoder.layers.{n}.0.weight" for n in model.feature_encoder.layers]
+    context = [f"context_encoder.layers.{n}.0.weight" for n in model.context_encoder.layers]
+    redir = "redir.0.weight"
+    inputs: dict[str, torch.Tensor] = {feature[0]: torch.arange(wide.in_channels)}
+    for prev, key in zip(feature, feature[1:], strict=False):
+        inputs[key] = kept(prev)
+    inputs[redir] = kept(feature[-1])
+    inputs[context[0]] = cat(piece(redir), everything(wide.corr_channels))
+    for prev, key in zip(context, context[1:], strict=False):
+        inputs[key] = kept(prev)
+    layer_key = {
+        ("feature", n): f"feature_encoder.layers.{n}.0.weight" for n in model.feature_encoder.layers
+    }
+    layer_key.update(
+        {
+            ("context", n): f"context_encoder.layers.{n}.0.weight"
+            for n in model.context_encoder.layers
+        }
+    )
+    dec = model.decoder
+    x = piece(context[-1])
+    inputs[f"decoder.predict.predict_flow{dec.top_level}.weight"] = x[0]
+    for level in dec.levels:
+        deconv = f"decoder.deconv.deconv{level}.0.weight"
+        inputs[deconv] = x[0]
+        skip = layer_key[model.skip_taps[level]]
+        x = (cat(piece(skip), piece(deconv), everything(2)), None)
+        inputs[f"decoder.predict.predict_flow{level}.weight"] = x[0]
+    out: dict[str, torch.Tensor] = {}
+    for key, value in state.items():
+        weight_key = key[: -len("bias")] + "weight" if key.endswith(".bias") else key
+        v = value
+        is_flow_layer = ".predict." in key or ".upflow." in key
+        if not is_flow_layer:  # output channels (a bias has only those)
+            dim = 0 if key.endswith(".bias") else _out_dim(key)
+            v = v.index_select(dim, kept(weight_key))
+        if key.endswith(".weight") and key in inputs:
+            v = v.index_select(1 - _out_dim(key), inputs[key])
+        if v.shape != target[key].shape:
+            raise ValueError(
+                f"{key}: cut to {tuple(v.shape)}, the narrow network has {tuple(target[key].shape)}"
+            )
+        out[key] = v.contiguous()
+    return out

@@ -360,24 +360,35 @@ def _with_mimic(
 
 def init_state(path: str, model_config) -> dict:
     """The weights a run starts from: checkpoint ``path`` (or "default") for
-    ``model_config``. A checkpoint whose network differs only by a wider correlation window
-    is narrowed to it (:func:`flowcore.model.surgery.narrow_correlation`); any other
+    ``model_config``. A checkpoint whose network is wider, in its correlation window or
+    its channels, is cut down to it (:func:`flowcore.model.surgery.narrow_correlation`,
+    :func:`flowcore.model.surgery.narrow_width`: a narrower student's start); any other
     difference raises CheckpointError naming it."""
-    from flowcore.model.surgery import narrow_correlation
+    import dataclasses
+
+    from flowcore.model.surgery import narrow_correlation, narrow_width
 
     init = load_checkpoint(_checkpoint_path(path))
-    if init.model_config == model_config:
-        return init.model_state
+    state, config = init.model_state, init.model_config
     try:
-        state = narrow_correlation(init.model_state, init.model_config, model_config)
+        for name, cut in (
+            ("max_displacement", narrow_correlation),
+            ("width_mult", narrow_width),
+        ):
+            want = getattr(model_config, name)
+            if getattr(config, name) != want:
+                smaller = dataclasses.replace(config, **{name: want})
+                state = cut(state, config, smaller)
+                print(
+                    f"flowviz train: {init.path}: {name} cut from {getattr(config, name)} "
+                    f"to {want}",
+                    file=sys.stderr,
+                )
+                config = smaller
     except ValueError:
+        config = None
+    if config != model_config:
         load_checkpoint(init.path, expect_model=model_config)  # raises, naming the difference
-        raise
-    print(
-        f"flowviz train: {init.path}: correlation window narrowed from "
-        f"{init.model_config.max_displacement} to {model_config.max_displacement} conv3 cells",
-        file=sys.stderr,
-    )
     return state
 
 

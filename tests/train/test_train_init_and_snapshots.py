@@ -50,7 +50,8 @@ def test_init_checkpoint_is_the_starting_point_and_keep_every_keeps_snapshots(tm
 
 
 def test_init_checkpoint_for_another_model_is_refused(tmp_path, config):
-    other = dataclasses.replace(config, model=dataclasses.replace(config.model, width_mult=0.5))
+    # narrower than the run's network (0.125 < 0.25): the missing channels have no weights
+    other = dataclasses.replace(config, model=dataclasses.replace(config.model, width_mult=0.125))
     run = train(other, tmp_path / "a", steps=1, progress=False, source=_source(other))
     cfg = dataclasses.replace(
         config, run=dataclasses.replace(config.run, init_checkpoint=str(run.final_checkpoint))
@@ -150,3 +151,19 @@ def test_init_checkpoint_with_a_narrower_correlation_is_refused(tmp_path, config
     )
     with pytest.raises(CheckpointError, match="another model configuration"):
         train(cfg, tmp_path / "b", steps=1, progress=False, source=_source(cfg))
+
+
+def test_init_checkpoint_of_a_wider_network_is_cut_down(tmp_path, config):
+    from flowcore.model.surgery import narrow_width
+
+    wide_cfg = dataclasses.replace(config.model, width_mult=0.5)
+    wide = dataclasses.replace(config, model=wide_cfg)
+    run = train(wide, tmp_path / "a", steps=1, progress=False, source=_source(wide))
+    cfg = dataclasses.replace(
+        config, run=dataclasses.replace(config.run, init_checkpoint=str(run.final_checkpoint))
+    )
+    second = train(cfg, tmp_path / "b", steps=1, progress=False, source=_source(cfg))
+    start, _ = load_model(run.final_checkpoint)
+    cut = build_model(config.model)
+    cut.load_state_dict(narrow_width(start.state_dict(), wide_cfg, config.model))
+    assert second.initial_params_sha256 == parameter_sha256(cut)
