@@ -387,6 +387,12 @@ def init_state(path: str, model_config) -> dict:
                 config = smaller
     except ValueError:
         config = None
+    except (RuntimeError, IndexError) as exc:  # a crafted file: weights unlike its config
+        from flowcore.train.checkpoint import CheckpointError
+
+        raise CheckpointError(
+            f"{init.path}: weights do not fit its own network: {str(exc).splitlines()[0]}"[:300]
+        ) from None
     if config != model_config:
         load_checkpoint(init.path, expect_model=model_config)  # raises, naming the difference
     return state

@@ -167,3 +167,23 @@ def test_init_checkpoint_of_a_wider_network_is_cut_down(tmp_path, config):
     cut = build_model(config.model)
     cut.load_state_dict(narrow_width(start.state_dict(), wide_cfg, config.model))
     assert second.initial_params_sha256 == parameter_sha256(cut)
+
+
+def test_a_crafted_wide_checkpoint_is_refused_with_a_clear_error(tmp_path, config):
+    from flowcore.train.loop import init_state
+
+    wide_cfg = dataclasses.replace(config.model, width_mult=0.5)
+    model = build_model(wide_cfg)
+    state = model.state_dict()
+    state["feature_encoder.layers.conv2.0.weight"] = torch.zeros(3, 1, 1, 1)  # not its shape
+    path = tmp_path / "crafted.pt"
+    torch.save(
+        {
+            "format": "flowviz-checkpoint-v1",
+            "model_config": dataclasses.asdict(wide_cfg),
+            "model_state": state,
+        },
+        path,
+    )
+    with pytest.raises(CheckpointError, match="crafted.pt"):
+        init_state(str(path), config.model)
