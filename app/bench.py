@@ -231,8 +231,8 @@ def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
     import torch
 
     from flowcore.bench.runtimes import (
-        PREVIOUS_MAX_DISPLACEMENT,
         PREVIOUS_TILE_CELLS,
+        previous_max_displacement,
         previous_network,
     )
     from flowcore.losses import upsample_flow
@@ -292,9 +292,7 @@ def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
             "PyTorch eager fp32, model(cat(a, b), cat(b, a)) on the previous tiles, the "
             "previous architecture (+-20 correlation window)"
         ),
-        "reference_max_displacement": max(
-            pipeline.model_config.max_displacement, PREVIOUS_MAX_DISPLACEMENT
-        ),
+        "reference_max_displacement": previous_max_displacement(pipeline.model_config),
         "reference_tile_cells": PREVIOUS_TILE_CELLS,
         "served_tile_cells": pipeline.tile_cells,
         "served_ms": _median(served),

@@ -67,13 +67,24 @@ def previous_network(model: torch.nn.Module, config) -> torch.nn.Module:
     from flowcore.model import build_model
     from flowcore.model.surgery import widen_correlation
 
-    if config.max_displacement >= PREVIOUS_MAX_DISPLACEMENT or not hasattr(model, "encode"):
+    wide_md = previous_max_displacement(config)
+    if wide_md == config.max_displacement or not hasattr(model, "encode"):
         return model
-    wide_config = dataclasses.replace(config, max_displacement=PREVIOUS_MAX_DISPLACEMENT)
+    wide_config = dataclasses.replace(config, max_displacement=wide_md)
     wide = build_model(wide_config)
     state = {k: v.float() for k, v in model.state_dict().items()}
     wide.load_state_dict(widen_correlation(state, config, wide_config))
     return wide.eval()
+
+
+def previous_max_displacement(config) -> int:
+    """The window :func:`previous_network` times ``config``'s network at: FlowNetC's +-20
+    where the network's is narrower and 20 is a multiple of its stride, else its own."""
+    if config.max_displacement < PREVIOUS_MAX_DISPLACEMENT and not (
+        PREVIOUS_MAX_DISPLACEMENT % config.corr_stride
+    ):
+        return PREVIOUS_MAX_DISPLACEMENT
+    return config.max_displacement
 
 
 class _Skip(Exception):
@@ -180,7 +191,7 @@ def time_runtimes(*, repeats: int = 5, calibration_pairs: int = 8, compile: bool
         "threads": torch.get_num_threads(),
         "cpu_fast_bf16": cpu_has_fast_bf16(),
         "reference": "eager_fp32_reference",
-        "reference_max_displacement": max(config.max_displacement, PREVIOUS_MAX_DISPLACEMENT),
+        "reference_max_displacement": previous_max_displacement(config),
         "workloads": {},
     }
     if tile != PREVIOUS_TILE_CELLS and hasattr(model, "encode"):

@@ -98,6 +98,14 @@ def test_a_narrowed_network_is_timed_against_the_previous_wide_architecture():
     assert rows["pytorch_fp32"]["flow_max_abs_diff_cells"] >= 0
     with torch.no_grad():
         assert model(a, b)[0].abs().max() > 0.01  # a flow to agree on
+    # a stride that 20 is not a multiple of: timed as it is, and the JSON says so
+    from flowcore.bench.runtimes import previous_max_displacement
+
+    odd = ModelConfig(width_mult=0.125, reduced_field=True, max_displacement=6, corr_stride=3)
+    assert previous_max_displacement(odd) == 6
+    odd_model = build_model(odd)
+    assert previous_network(odd_model, odd) is odd_model
+    assert previous_max_displacement(cfg) == 20
 
 
 def test_tile_choice_times_the_checkpoints_tiles_beside_the_previous_ones():
