@@ -1,4 +1,6 @@
-"""Weights of one FlowNetC carried into a narrower correlation window (no retraining).
+"""Weights of one FlowNetC carried into a smaller one: a narrower correlation window
+(:func:`narrow_correlation`, exact, no retraining needed) or fewer channels
+(:func:`narrow_width`, structured pruning: a student's start, which needs training).
 
 FlowNetC's correlation (:mod:`flowcore.model.correlation`) gives one channel per
 displacement d = (i_row, i_col) * stride - max_displacement, row-major, and the first
@@ -10,7 +12,7 @@ dropped displacements removed; every other weight is shared as it is.
 Why: at 0.15 m cells conv3 is 1/8 of the grid (1.2 m per conv3 cell), and FlowNetC's
 +-20 conv3 cells (+-24 m per frame) are 10x what a KITTI frame moves. The 416 channels
 beyond +-4 cost 40 % of the network's head (docs/model.md, "A narrower correlation
-window") and, measured on twin 08, carry no information the flow uses.
+window"); on twin 08 dropping them changed the refined rows by less than 0.1 IoU points.
 """
 
 from __future__ import annotations
