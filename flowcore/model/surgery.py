@@ -26,21 +26,24 @@ from flowcore.model.config import ModelConfig
 CONV3_1_WEIGHT = "context_encoder.layers.conv3_1.0.weight"
 
 
+def _check_only_differs(wide: ModelConfig, narrow: ModelConfig, field: str, what: str) -> None:
+    """ValueError naming every field other than ``field`` in which the configs differ."""
+    others = {
+        f.name: (getattr(wide, f.name), getattr(narrow, f.name))
+        for f in dataclasses.fields(ModelConfig)
+        if f.name != field and getattr(wide, f.name) != getattr(narrow, f.name)
+    }
+    if others:
+        raise ValueError(f"only {field} may differ to narrow {what}, also differ: {others}")
+
+
 def kept_displacement_channels(wide: ModelConfig, narrow: ModelConfig) -> list[int]:
     """Indices into ``wide``'s correlation channels of ``narrow``'s, in ``narrow``'s order.
 
     Raises ValueError unless the two configs differ only in ``max_displacement``, with
     ``narrow``'s at most ``wide``'s and both multiples of the shared ``corr_stride``.
     """
-    others = {
-        f.name: (getattr(wide, f.name), getattr(narrow, f.name))
-        for f in dataclasses.fields(ModelConfig)
-        if f.name != "max_displacement" and getattr(wide, f.name) != getattr(narrow, f.name)
-    }
-    if others:
-        raise ValueError(
-            f"only max_displacement may differ to narrow a correlation, also differ: {others}"
-        )
+    _check_only_differs(wide, narrow, "max_displacement", "a correlation")
     if narrow.max_displacement > wide.max_displacement:
         raise ValueError(
             f"cannot widen a correlation window ({wide.max_displacement} -> "
@@ -124,13 +127,7 @@ def narrow_width(
     """
     from flowcore.model.flownetc import build_model
 
-    others = {
-        f.name: (getattr(wide, f.name), getattr(narrow, f.name))
-        for f in dataclasses.fields(ModelConfig)
-        if f.name != "width_mult" and getattr(wide, f.name) != getattr(narrow, f.name)
-    }
-    if others:
-        raise ValueError(f"only width_mult may differ to narrow a network, also differ: {others}")
+    _check_only_differs(wide, narrow, "width_mult", "a network")
     if narrow.width_mult > wide.width_mult:
         raise ValueError(
             f"cannot widen a network ({wide.width_mult} -> {narrow.width_mult}): the new "

@@ -44,9 +44,9 @@ def mimic_epe(
             )
         h, w = s.shape[-2:]
         stride = s.new_tensor([W / w, H / h]).view(1, 2, 1, 1)
-        diff = (s - t.detach()) / stride  # level pixels
-        epe = torch.linalg.vector_norm(diff, dim=1).mean()
-        epes.append(torch.linalg.vector_norm(s - t, dim=1).mean().detach())
+        diff_cells = s - t.detach()  # input cells
+        epe = torch.linalg.vector_norm(diff_cells / stride, dim=1).mean()  # level pixels
+        epes.append(torch.linalg.vector_norm(diff_cells.detach(), dim=1).mean())
         weight = pyramid_weights[level] if level < len(pyramid_weights) else 0.0
         total = total + weight * epe
     return total, epes
