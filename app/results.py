@@ -50,23 +50,22 @@ class ResultKey:
 class Renderings:
     """Renderings made lazily beside a cached value, each once, under the entry's own lock.
 
-    Values are arrays (made read-only: every client shares them) or bytes (PNGs); their
-    size counts towards the cache's (:meth:`rendered_nbytes`).
+    Values are arrays (made read-only: every client shares them), bytes (PNGs) or
+    immutable objects with an ``nbytes`` (the viewer's thumbnails); their size counts towards
+    the cache's (:meth:`rendered_nbytes`).
     """
 
-    rendered: dict[str, np.ndarray | bytes] = field(default_factory=dict, kw_only=True)
+    rendered: dict[str, object] = field(default_factory=dict, kw_only=True)
     lock: threading.RLock = field(
         default_factory=threading.RLock, repr=False, kw_only=True
     )  # renderings nest
 
     def rendered_nbytes(self) -> int:
         return sum(
-            v.nbytes if isinstance(v, np.ndarray) else len(v) for v in list(self.rendered.values())
+            len(v) if isinstance(v, bytes) else int(v.nbytes) for v in list(self.rendered.values())
         )
 
-    def memo(
-        self, name: str, make: Callable[[], np.ndarray | bytes]
-    ) -> tuple[np.ndarray | bytes, bool]:
+    def memo(self, name: str, make: Callable[[], object]) -> tuple[object, bool]:
         """The rendering ``name``, made by ``make()`` on first use; (value, newly made)."""
         with self.lock:
             value = self.rendered.get(name)

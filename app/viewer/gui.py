@@ -22,6 +22,7 @@ from app.schemas import EXTRACT_MAX_DEPTH
 from app.services import Services
 from app.state import LOSS_WEIGHT_FIELDS, MAX_FPS, MIN_FPS
 from app.viewer.camera_panel import CameraPanel
+from app.viewer.encoded import EncodedImage, encode_jpeg, show_encoded
 from app.viewer.scene import POINT_COLOURINGS, SceneOptions
 from app.views import FLOW_VIEWS, LAYER_VIEWS, MASK_VIEWS, viewer_point_legend
 from flowcore.conventions import yaw_of
@@ -60,7 +61,7 @@ class ViewerGui:
         self.state = state = services.state
         self._on_scene_option = on_scene_option
         self._local = threading.local()
-        self._shown: dict[str, np.ndarray] = {}
+        self._shown: dict[str, EncodedImage] = {}
         gui = server.gui
         cur = state.current
         n = len(state.sequence(cur.seq))
@@ -329,24 +330,27 @@ class ViewerGui:
     def show_result(
         self,
         result: PairResult | None,
-        thumbnails: dict[str, np.ndarray],
+        thumbnails: dict[str, EncodedImage],
         *,
         reference_T: np.ndarray | None,
         model_version: int,
     ) -> None:
-        """Numbers and view images of a pair; ``thumbnails`` from :func:`thumbnail` per view."""
+        """Numbers and view images of a pair; ``thumbnails``: an :class:`EncodedImage` per view (:func:`thumbnail`)."""
         if result is None:
             self.numbers.content = "*frame 0 has no previous frame, so no pair: step to frame 1*"
             return
+        # Only what changes is assigned: every assignment to a viser handle costs ~0.1 ms of
+        # type-hint casting, even when the value is the same.
         for name, handle in self.images.items():
             if name in thumbnails:
                 if (
                     self._shown.get(name) is not thumbnails[name]
                 ):  # memoised: same object, same pixels
-                    handle.image = thumbnails[name]
+                    show_encoded(handle, thumbnails[name])
                     self._shown[name] = thumbnails[name]
-                handle.visible = True
-            else:
+                if not handle.visible:
+                    handle.visible = True
+            elif handle.visible:
                 handle.visible = False
         self.numbers.content = numbers_markdown(
             result, reference_T=reference_T, model_version=model_version
@@ -365,9 +369,11 @@ class ViewerGui:
             self.ft_curve.data = (steps, totals)
 
 
-def thumbnail(rgb: np.ndarray) -> np.ndarray:
-    """A coloured view shrunk for the GUI panel (area averaging keeps thin structures visible)."""
-    return cv2.resize(rgb, (GUI_IMAGE_PX, GUI_IMAGE_PX), interpolation=cv2.INTER_AREA)
+def thumbnail(rgb: np.ndarray) -> EncodedImage:
+    """A coloured view (H, W, 3) uint8 shrunk for the GUI panel and encoded once (area
+    averaging keeps thin structures visible; JPEG quality 75, viser's default)."""
+    small = cv2.resize(rgb, (GUI_IMAGE_PX, GUI_IMAGE_PX), interpolation=cv2.INTER_AREA)
+    return encode_jpeg(small, quality=75)
 
 
 def _fmt(v) -> str:

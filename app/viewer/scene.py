@@ -16,10 +16,12 @@ import viser
 
 from app.state import TrajectoryView
 from app.viewer import geometry as g
+from app.viewer.encoded import EncodedImage, show_encoded
 from flowcore.conventions import invert_se3
 from flowcore.frame import Boxes, Frame
 from flowcore.pipeline import PairResult
 
+GROUND_JPEG_QUALITY = 90  # the grid texture under the scan (sharper than the 75 of the thumbnails)
 BOX_COLOURS = {"last": (40, 110, 255), "current": (255, 40, 40), "propagated": (40, 220, 90)}
 ESTIMATED_RGB = (255, 170, 0)
 REFERENCE_RGB = (235, 235, 235)
@@ -67,7 +69,9 @@ class SceneView:
         server.initial_camera.position = (-22.0, 0.0, 18.0)
         server.initial_camera.look_at = (8.0, 0.0, -1.5)
         self.scene.add_frame("/ego", axes_length=2.0, axes_radius=0.08)
+        # the box labels shown, by track ("Car-3"), and hidden ones kept for new tracks
         self._labels: dict[str, viser.LabelHandle] = {}
+        self._spare_labels: list[viser.LabelHandle] = []
         # the line-segment, point-cloud and image nodes by path, updated in place
         self._nodes: dict[str, object] = {}
         # the ground height of the last few results: (result, z), newest last
@@ -105,12 +109,12 @@ class SceneView:
         index: int,
         scan: tuple[np.ndarray, np.ndarray],
         result: PairResult | None,
-        ground_rgb: np.ndarray | None,
+        ground: EncodedImage | None,
         trajectory: TrajectoryView | None,
         options: SceneOptions,
     ) -> None:
         """Draw frame ``index``: ``scan`` = (M, 3) float32 points and (M, 3) uint8 colours
-        (:func:`scan_layer`), ``ground_rgb`` the grid texture (None without a pair)."""
+        (:func:`scan_layer`), ``ground`` the grid texture, encoded (None without a pair)."""
         with self.server.atomic():
             xyz, rgb = scan
             cloud = self._nodes.get("/scan")
@@ -127,7 +131,7 @@ class SceneView:
                 cloud.points = np.asarray(xyz, dtype=np.float32)
                 cloud.colors = np.asarray(rgb, dtype=np.uint8)
                 cloud.point_size = options.point_size
-            self._draw_ground(result, ground_rgb)
+            self._draw_ground(result, ground)
             self._draw_arrows(result, options)
             self._draw_trajectories(index, trajectory)
             self._draw_boxes(result)
@@ -144,7 +148,7 @@ class SceneView:
         self._ground_z_of = [*self._ground_z_of[-(GROUND_Z_KEPT - 1) :], (result, value)]
         return value
 
-    def _draw_ground(self, result: PairResult | None, image: np.ndarray | None) -> None:
+    def _draw_ground(self, result: PairResult | None, image: EncodedImage | None) -> None:
         node = self._nodes.get("/ground")
         if result is None or image is None:
             if node is not None:
@@ -157,20 +161,21 @@ class SceneView:
                 node.remove()
             self._nodes["/ground"] = self.scene.add_image(
                 "/ground",
-                image,
+                image.rgb,
                 render_width=extent,
                 render_height=extent,
                 format="jpeg",
-                jpeg_quality=90,
+                jpeg_quality=GROUND_JPEG_QUALITY,
                 wxyz=g.wxyz_from_R(g.R_LIDAR_FROM_IMAGE_PLANE),
                 position=position,
                 cast_shadow=False,
                 receive_shadow=False,
             )
             return
-        node.image = image
+        show_encoded(node, image)
         node.position = position
-        node.visible = True
+        if not node.visible:
+            node.visible = True
 
     def _draw_arrows(self, result: PairResult | None, options: SceneOptions) -> None:
         if result is None or not options.show_arrows:
@@ -233,8 +238,10 @@ class SceneView:
         )
         for name, boxes in sets.items():
             self._lines(f"/boxes/{name}", g.box_segments(boxes), BOX_COLOURS[name], thickness=2.5)
-        # One label node per track id, moved while the track stays in view: moving a node is
-        # cheaper than creating one, and a node's text never has to change.
+        # One label node per track id, moved while the track stays in view. A track that
+        # leaves hides its node, and a new track takes a hidden one with its own text:
+        # setting a node's text and position is cheaper than creating a node (viser builds
+        # each new handle's property table from type hints; about 1 ms a label).
         current = sets["current"]
         wanted: dict[str, tuple[str, np.ndarray]] = {}
         for k in range(len(current)):
@@ -247,13 +254,20 @@ class SceneView:
             )
         for key in list(self._labels):
             if key not in wanted:
-                self._labels.pop(key).remove()
+                label = self._labels.pop(key)
+                label.visible = False
+                self._spare_labels.append(label)
         for key, (text, top) in wanted.items():
             label = self._labels.get(key)
+            if label is None and self._spare_labels:
+                label = self._labels[key] = self._spare_labels.pop()
+                label.text = text
+                label.visible = True
             if label is None:
-                safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in key)
                 self._labels[key] = self.scene.add_label(
-                    f"/boxes/labels/{safe}", text, position=top
+                    f"/boxes/labels/{len(self._labels) + len(self._spare_labels)}",
+                    text,
+                    position=top,
                 )
             else:
                 label.position = top

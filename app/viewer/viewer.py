@@ -17,8 +17,9 @@ import viser
 from app.routers.extract import extraction_views
 from app.services import Services
 from app.state import NoPair, StateEvent
+from app.viewer.encoded import encode_jpeg
 from app.viewer.gui import ViewerGui, thumbnail
-from app.viewer.scene import SceneView, scan_layer
+from app.viewer.scene import GROUND_JPEG_QUALITY, SceneView, scan_layer
 from app.views import available_views
 from flowcore.conventions import invert_se3
 from flowcore.errors import FlowvizError
@@ -197,9 +198,18 @@ class Viewer:
             ground = None
             if entry is not None:
                 ground = (
-                    state.view_rgb(entry, options.ground_view)
+                    state.rendered(
+                        entry,
+                        f"ground:{options.ground_view}",
+                        lambda: encode_jpeg(
+                            state.view_rgb(entry, options.ground_view), quality=GROUND_JPEG_QUALITY
+                        ),
+                    )
                     if levels is None
-                    else level_map_to_rgb(levels.level_map_2, len(levels.record["levels"]))
+                    else encode_jpeg(
+                        level_map_to_rgb(levels.level_map_2, len(levels.record["levels"])),
+                        quality=GROUND_JPEG_QUALITY,
+                    )
                 )
                 for name in available_views(result):
                     thumbnails[name] = state.rendered(

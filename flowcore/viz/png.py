@@ -10,7 +10,9 @@ def encode_png(image: np.ndarray, *, compression: int = 1) -> bytes:
     """(H, W, 3) RGB or (H, W, 4) RGBA or (H, W) gray uint8 -> PNG bytes.
 
     ``compression`` is zlib's level 0-9; 1 is the default because it is several times
-    faster than 9 on 400 x 400 maps and the app re-encodes on every uncached view.
+    faster than 9 on 400 x 400 maps and the app re-encodes on every uncached view. Every row
+    takes PNG's "sub" filter: libpng's default tries all five filters on each row, which on
+    the app's views took about twice as long for files within 20 % of the size.
     """
     img = np.asarray(image)
     if img.dtype != np.uint8:
@@ -22,8 +24,13 @@ def encode_png(image: np.ndarray, *, compression: int = 1) -> bytes:
     elif img.ndim != 2:
         raise ValueError(f"expected (H, W), (H, W, 3) or (H, W, 4), got {img.shape}")
     ok, buf = cv2.imencode(
-        ".png", np.ascontiguousarray(img), [cv2.IMWRITE_PNG_COMPRESSION, int(compression)]
-    )
+        ".png",
+        np.ascontiguousarray(img),
+        [
+            cv2.IMWRITE_PNG_COMPRESSION, int(compression),
+            cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB,
+        ],
+    )  # fmt: skip
     if not ok:
         raise ValueError(f"PNG encoding failed for an image of shape {img.shape}")
     return buf.tobytes()

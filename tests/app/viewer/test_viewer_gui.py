@@ -173,3 +173,76 @@ def test_a_frame_change_updates_the_scene_nodes_in_place(viewer, state):
     assert scan_5.shape != scan_2.shape or not np.array_equal(scan_5, scan_2)
     viewer.scene._draw_boxes(None)  # no pair: every box set hidden, not removed
     assert all(not viewer.scene._nodes[f"/boxes/{k}"].visible for k in ("last", "current"))
+
+
+def test_view_thumbnails_are_encoded_once_per_result(viewer, state, monkeypatch):
+    """Each panel image carries its thumbnail's JPEG, which decodes to the thumbnail's
+    pixels; going back to a frame sends the memoised bytes without encoding again."""
+    import cv2
+    import viser._gui_handles
+
+    state.set_current(frame=2)
+    viewer.redraw()
+    handle, thumb = viewer.gui.images["scene_flow"], viewer.gui._shown["scene_flow"]
+    assert handle._impl.props._format == "jpeg" and handle._impl.props._data == thumb.jpeg
+    np.testing.assert_array_equal(handle.image, thumb.rgb)
+    decoded = cv2.imdecode(np.frombuffer(thumb.jpeg, np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+    assert decoded.shape == thumb.rgb.shape
+    assert np.abs(decoded.astype(int) - thumb.rgb.astype(int)).mean() < 3.0  # JPEG at 75
+    state.set_current(frame=5)
+    viewer.redraw()
+    assert viewer.gui.images["scene_flow"]._impl.props._data != thumb.jpeg
+
+    def encode(*args, **kwargs):
+        raise AssertionError("a view thumbnail was encoded again")
+
+    monkeypatch.setattr(viser._gui_handles, "_encode_image_binary", encode)
+    monkeypatch.setattr(viser._scene_api, "_encode_image_binary", encode)  # the ground's
+    state.set_current(frame=2)
+    viewer.redraw()
+    assert viewer.gui.images["scene_flow"]._impl.props._data == thumb.jpeg
+    ground = viewer.scene._nodes["/ground"]
+    assert ground.visible and ground._impl.props._format == "jpeg"
+    view = viewer.gui.scene_options().ground_view
+    np.testing.assert_array_equal(ground.image, state.view_rgb(state.pair("09", 2), view))
+
+
+def test_encode_jpeg_checks_its_input_and_shares_read_only_pixels():
+    from app.viewer.encoded import encode_jpeg
+
+    rgb = np.zeros((8, 8, 3), np.uint8)
+    image = encode_jpeg(rgb, quality=75)
+    assert not image.rgb.flags.writeable and rgb.flags.writeable  # the caller's stays
+    assert image.nbytes == rgb.nbytes + len(image.jpeg) and image.jpeg[:2] == b"\xff\xd8"
+    for bad in (np.zeros((8, 8), np.uint8), np.zeros((8, 8, 4), np.uint8)):
+        with pytest.raises(ValueError, match="RGB"):
+            encode_jpeg(bad, quality=75)
+
+
+def test_box_labels_reuse_hidden_nodes(viewer):
+    """A track that leaves hides its label, and a new track takes a hidden node with its own
+    text: the label nodes never outnumber the most tracks shown at once."""
+    from types import SimpleNamespace
+
+    from flowcore.frame import Boxes
+
+    def pair(tracks):
+        k = len(tracks)
+        boxes = Boxes(
+            np.array([[5.0 * t, 1.0, 0.0] for t in tracks]), np.tile([4.0, 2.0, 1.5], (k, 1)),
+            np.zeros(k), np.array(tracks, np.int64), np.array(["Car"] * k),
+        )  # fmt: skip
+        return SimpleNamespace(boxes_last=boxes, boxes_current=boxes, boxes_propagated=boxes)
+
+    scene = viewer.scene
+    for tracks, nodes in (([1, 2, 3], 3), ([3, 4], 3), ([5, 6, 7, 8], 4), ([2], 4)):
+        scene._draw_boxes(pair(tracks))
+        assert set(scene._labels) == {f"Car-{t}" for t in tracks}
+        for t in tracks:
+            label = scene._labels[f"Car-{t}"]
+            assert label.visible and label.text == f"Car {t}"
+            np.testing.assert_allclose(label.position, [5.0 * t, 1.0, 1.05])
+        assert not any(label.visible for label in scene._spare_labels)
+        assert len(scene._labels) + len(scene._spare_labels) == nodes
+    scene._draw_boxes(None)
+    assert not scene._labels and not any(label.visible for label in scene._spare_labels)
