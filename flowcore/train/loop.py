@@ -362,29 +362,33 @@ def init_state(path: str, model_config) -> dict:
     """The weights a run starts from: checkpoint ``path`` (or "default") for
     ``model_config``. A checkpoint whose network is wider, in its correlation window or
     its channels, is cut down to it (:func:`flowcore.model.surgery.narrow_correlation`,
-    :func:`flowcore.model.surgery.narrow_width`: a narrower student's start); any other
-    difference raises CheckpointError naming it."""
+    :func:`flowcore.model.surgery.narrow_width`: a narrower student's start). One whose
+    correlation window is narrower is widened with zero weights on the added displacements
+    (:func:`flowcore.model.surgery.widen_correlation`: the same flow, so the recipes of
+    the +-20 network still start from the shipped +-4 one). Any other difference raises
+    CheckpointError naming it."""
     import dataclasses
 
-    from flowcore.model.surgery import narrow_correlation, narrow_width
+    from flowcore.model.surgery import narrow_correlation, narrow_width, widen_correlation
 
     init = load_checkpoint(_checkpoint_path(path))
     state, config = init.model_state, init.model_config
     try:
-        for name, cut in (
-            ("max_displacement", narrow_correlation),
-            ("width_mult", narrow_width),
-        ):
-            want = getattr(model_config, name)
-            if getattr(config, name) != want:
-                smaller = dataclasses.replace(config, **{name: want})
-                state = cut(state, config, smaller)
-                print(
-                    f"flowviz train: {init.path}: {name} cut from {getattr(config, name)} "
-                    f"to {want}",
-                    file=sys.stderr,
-                )
-                config = smaller
+        for name in ("max_displacement", "width_mult"):
+            have, want = getattr(config, name), getattr(model_config, name)
+            if have == want:
+                continue
+            other = dataclasses.replace(config, **{name: want})
+            if name == "max_displacement":
+                change = narrow_correlation if want < have else widen_correlation
+            else:
+                change = narrow_width  # a wider width has no weights: refused below
+            state = change(state, config, other)
+            verb = "cut" if want < have else "widened"
+            print(
+                f"flowviz train: {init.path}: {name} {verb} from {have} to {want}", file=sys.stderr
+            )
+            config = other
     except ValueError:
         config = None
     except (RuntimeError, IndexError) as exc:  # a crafted file: weights unlike its config

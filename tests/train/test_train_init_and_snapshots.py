@@ -141,16 +141,50 @@ def test_init_checkpoint_with_a_wider_correlation_is_narrowed(tmp_path, config):
     assert load_checkpoint(second.final_checkpoint).model_config == narrow_cfg
 
 
-def test_init_checkpoint_with_a_narrower_correlation_is_refused(tmp_path, config):
-    narrow = dataclasses.replace(
-        config, model=dataclasses.replace(config.model, max_displacement=4)
-    )
+def test_init_checkpoint_with_a_narrower_correlation_is_widened(tmp_path, config):
+    """A +-4 start for a +-8 run: zero weights on the added displacements, the same flow."""
+    from flowcore.model.surgery import widen_correlation
+
+    narrow_cfg = dataclasses.replace(config.model, max_displacement=4)
+    wide_cfg = dataclasses.replace(config.model, max_displacement=8)
+    narrow = dataclasses.replace(config, model=narrow_cfg)
     run = train(narrow, tmp_path / "a", steps=1, progress=False, source=_source(narrow))
     cfg = dataclasses.replace(
-        config, run=dataclasses.replace(config.run, init_checkpoint=str(run.final_checkpoint))
+        config,
+        model=wide_cfg,
+        run=dataclasses.replace(config.run, init_checkpoint=str(run.final_checkpoint)),
     )
-    with pytest.raises(CheckpointError, match="another model configuration"):
-        train(cfg, tmp_path / "b", steps=1, progress=False, source=_source(cfg))
+    second = train(cfg, tmp_path / "b", steps=1, progress=False, source=_source(cfg))
+    start, _ = load_model(run.final_checkpoint)
+    widened = build_model(wide_cfg)
+    widened.load_state_dict(widen_correlation(start.state_dict(), narrow_cfg, wide_cfg))
+    assert second.initial_params_sha256 == parameter_sha256(widened)
+    x1, x2 = torch.rand(1, 5, 64, 64), torch.rand(1, 5, 64, 64)
+    with torch.no_grad():
+        torch.testing.assert_close(
+            widened(x1, x2)[0], start.eval()(x1, x2)[0], atol=1e-4, rtol=1e-4
+        )
+
+
+def test_the_shipped_network_starts_the_recipes_of_the_wider_window():
+    """The shipped checkpoint is +-4; the recipes written for FlowNetC's +-20 (and `flowviz
+    bench train`, which runs one) start from it widened."""
+    from flowcore.model.surgery import CONV3_1_WEIGHT, kept_displacement_channels
+    from flowcore.train.config import shipped_config_path
+    from flowcore.train.default import default_checkpoint_path
+    from flowcore.train.loop import init_state
+
+    shipped = load_checkpoint(default_checkpoint_path())
+    recipe = load_train_config(shipped_config_path("default_cpu_teacher_160_search")).model
+    assert recipe.max_displacement > shipped.model_config.max_displacement
+    state = init_state("default", recipe)
+    build_model(recipe).load_state_dict(state)  # every tensor fits the wider network
+    kept = kept_displacement_channels(recipe, shipped.model_config)
+    added = torch.ones(state[CONV3_1_WEIGHT].shape[1], dtype=torch.bool)
+    redirection = state[CONV3_1_WEIGHT].shape[1] - recipe.corr_channels
+    added[[redirection + k for k in kept]] = False
+    added[:redirection] = False
+    assert not state[CONV3_1_WEIGHT][:, added].any()  # the added displacements read nothing
 
 
 def test_init_checkpoint_of_a_wider_network_is_cut_down(tmp_path, config):
