@@ -123,47 +123,43 @@ def test_checkpoint_trained_on_windows_infers_on_tiles(tmp_path, config):
     assert fw_t.shape == fw_w.shape == (1, 2, 128, 128) and torch.isfinite(fw_t).all()
 
 
-def test_init_checkpoint_with_a_wider_correlation_is_narrowed(tmp_path, config):
-    wide_cfg = dataclasses.replace(config.model, max_displacement=8)
-    narrow_cfg = dataclasses.replace(config.model, max_displacement=4)
-    wide = dataclasses.replace(config, model=wide_cfg)
-    run = train(wide, tmp_path / "a", steps=1, progress=False, source=_source(wide))
+def _run_started_from_another_window(tmp_path, config, start_md: int, run_md: int):
+    """One step at ``start_md``, then one step of a ``run_md`` run initialised from it:
+    (the start network, the second run's result, its model config)."""
+    start_cfg = dataclasses.replace(config.model, max_displacement=start_md)
+    run_cfg = dataclasses.replace(config.model, max_displacement=run_md)
+    first = dataclasses.replace(config, model=start_cfg)
+    run = train(first, tmp_path / "a", steps=1, progress=False, source=_source(first))
     cfg = dataclasses.replace(
         config,
-        model=narrow_cfg,
+        model=run_cfg,
         run=dataclasses.replace(config.run, init_checkpoint=str(run.final_checkpoint)),
     )
     second = train(cfg, tmp_path / "b", steps=1, progress=False, source=_source(cfg))
     start, _ = load_model(run.final_checkpoint)
-    narrowed = build_model(narrow_cfg)
-    narrowed.load_state_dict(narrow_correlation(start.state_dict(), wide_cfg, narrow_cfg))
-    assert second.initial_params_sha256 == parameter_sha256(narrowed)
-    assert load_checkpoint(second.final_checkpoint).model_config == narrow_cfg
+    return start, second, start_cfg, run_cfg
 
 
-def test_init_checkpoint_with_a_narrower_correlation_is_widened(tmp_path, config):
-    """A +-4 start for a +-8 run: zero weights on the added displacements, the same flow."""
+@pytest.mark.parametrize("start_md, run_md", [(8, 4), (4, 8)], ids=["narrowed", "widened"])
+def test_init_checkpoint_with_another_correlation_window(tmp_path, config, start_md, run_md):
+    """A +-8 start for a +-4 run keeps its displacements' weights; a +-4 start for a +-8
+    run gets zero weights on the added ones, and so the same flow."""
     from flowcore.model.surgery import widen_correlation
 
-    narrow_cfg = dataclasses.replace(config.model, max_displacement=4)
-    wide_cfg = dataclasses.replace(config.model, max_displacement=8)
-    narrow = dataclasses.replace(config, model=narrow_cfg)
-    run = train(narrow, tmp_path / "a", steps=1, progress=False, source=_source(narrow))
-    cfg = dataclasses.replace(
-        config,
-        model=wide_cfg,
-        run=dataclasses.replace(config.run, init_checkpoint=str(run.final_checkpoint)),
+    start, second, start_cfg, run_cfg = _run_started_from_another_window(
+        tmp_path, config, start_md, run_md
     )
-    second = train(cfg, tmp_path / "b", steps=1, progress=False, source=_source(cfg))
-    start, _ = load_model(run.final_checkpoint)
-    widened = build_model(wide_cfg)
-    widened.load_state_dict(widen_correlation(start.state_dict(), narrow_cfg, wide_cfg))
-    assert second.initial_params_sha256 == parameter_sha256(widened)
-    x1, x2 = torch.rand(1, 5, 64, 64), torch.rand(1, 5, 64, 64)
-    with torch.no_grad():
-        torch.testing.assert_close(
-            widened(x1, x2)[0], start.eval()(x1, x2)[0], atol=1e-4, rtol=1e-4
-        )
+    change = narrow_correlation if run_md < start_md else widen_correlation
+    expected = build_model(run_cfg)
+    expected.load_state_dict(change(start.state_dict(), start_cfg, run_cfg))
+    assert second.initial_params_sha256 == parameter_sha256(expected)
+    assert load_checkpoint(second.final_checkpoint).model_config == run_cfg
+    if run_md > start_md:
+        x1, x2 = torch.rand(1, 5, 64, 64), torch.rand(1, 5, 64, 64)
+        with torch.no_grad():
+            torch.testing.assert_close(
+                expected.eval()(x1, x2)[0], start.eval()(x1, x2)[0], atol=1e-4, rtol=1e-4
+            )
 
 
 def test_the_shipped_network_starts_the_recipes_of_the_wider_window():
