@@ -373,6 +373,7 @@ def init_state(path: str, model_config) -> dict:
 
     init = load_checkpoint(_checkpoint_path(path))
     state, config = init.model_state, init.model_config
+    changes: list[str] = []  # said once the start fits, not before a refusal
     try:
         for name in ("max_displacement", "width_mult"):
             have, want = getattr(config, name), getattr(model_config, name)
@@ -385,9 +386,7 @@ def init_state(path: str, model_config) -> dict:
                 change = narrow_width  # a wider width has no weights: refused below
             state = change(state, config, other)
             verb = "cut" if want < have else "widened"
-            print(
-                f"flowviz train: {init.path}: {name} {verb} from {have} to {want}", file=sys.stderr
-            )
+            changes.append(f"flowviz train: {init.path}: {name} {verb} from {have} to {want}")
             config = other
     except ValueError:
         config = None
@@ -399,6 +398,8 @@ def init_state(path: str, model_config) -> dict:
         ) from None
     if config != model_config:
         load_checkpoint(init.path, expect_model=model_config)  # raises, naming the difference
+    for line in changes:
+        print(line, file=sys.stderr)
     return state
 
 
