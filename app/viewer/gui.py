@@ -335,7 +335,8 @@ class ViewerGui:
         reference_T: np.ndarray | None,
         model_version: int,
     ) -> None:
-        """Numbers and view images of a pair; ``thumbnails``: an :class:`EncodedImage` per view (:func:`thumbnail`)."""
+        """Numbers and view images of a pair; ``thumbnails``: an :class:`EncodedImage` per
+        view (:func:`thumbnail`)."""
         if result is None:
             self.numbers.content = "*frame 0 has no previous frame, so no pair: step to frame 1*"
             return
