@@ -375,16 +375,16 @@ def init_state(path: str, model_config) -> dict:
     state, config = init.model_state, init.model_config
     changes: list[str] = []  # said once the start fits, not before a refusal
     try:
-        for name in ("max_displacement", "width_mult"):
+        # (field, its cut, its widening: None where the added weights would not exist)
+        for name, cut, widen in (
+            ("max_displacement", narrow_correlation, widen_correlation),
+            ("width_mult", narrow_width, None),
+        ):
             have, want = getattr(config, name), getattr(model_config, name)
-            if have == want:
-                continue
+            if have == want or (want > have and widen is None):
+                continue  # a start that cannot be made to fit is refused below
             other = dataclasses.replace(config, **{name: want})
-            if name == "max_displacement":
-                change = narrow_correlation if want < have else widen_correlation
-            else:
-                change = narrow_width  # a wider width has no weights: refused below
-            state = change(state, config, other)
+            state = (cut if want < have else widen)(state, config, other)
             verb = "cut" if want < have else "widened"
             changes.append(f"flowviz train: {init.path}: {name} {verb} from {have} to {want}")
             config = other
