@@ -12,7 +12,7 @@ KITTI's camera 0 of frame 0 (or, with ``--poses``, the world of the given poses)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,6 +36,11 @@ from flowcore.sim.world import World
 
 AGENT_REACH_M = 125.0
 LABEL_RANGE_M = 80.0  # agents within this horizontal distance are labelled (KITTI labels ~80 m)
+# Scenario.boxes computes the labels of this many consecutive frames at once and keeps them.
+# The agents' motion laws are vectorised over time: on twins 09 / 08 one frame alone takes
+# 8.5 / 9.3 ms, a block of 16 frames 14 / 20 ms. A pair (two frames, mostly in one block)
+# costs what it did, and the frames after it (Next, playback, eval) about 1 ms each.
+BOX_BLOCK_FRAMES = 16
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,9 @@ class Scenario:
     agents: AgentTable
     lidar: LidarConfig
     source: str
+    # block index -> (first box of each frame of the block and one past the last, (F + 1,);
+    # the block's boxes); filled by :meth:`boxes`, never part of equality
+    _box_blocks: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.T_map_from_lidar)
@@ -82,9 +90,36 @@ class Scenario:
         Args:
             poses: the agents' poses at that frame, when already computed.
         """
-        p = self.agent_poses(index) if poses is None else poses
-        one = Poses(p.centre[None], p.yaw[None], p.alive[None])
-        return self.boxes_of_frames(np.array([index]), one)[1]
+        if poses is not None:
+            one = Poses(poses.centre[None], poses.yaw[None], poses.alive[None])
+            return self.boxes_of_frames(np.array([index]), one)[1]
+        if not 0 <= index < len(self):
+            raise IndexError(f"frame {index} is outside the scenario's {len(self)} frames")
+        block = index // BOX_BLOCK_FRAMES
+        got = self._box_blocks.get(block)
+        if got is None:  # two threads may both compute it: the same boxes, either is kept
+            got = self._box_block(block)
+            self._box_blocks[block] = got
+        starts, boxes = got
+        k = index - block * BOX_BLOCK_FRAMES
+        rows = slice(int(starts[k]), int(starts[k + 1]))
+        return Boxes(
+            centre_lidar=boxes.centre_lidar[rows].copy(),
+            size_lwh=boxes.size_lwh[rows].copy(),
+            yaw_rad=boxes.yaw_rad[rows].copy(),
+            track_id=boxes.track_id[rows].copy(),
+            cls=boxes.cls[rows].copy(),
+        )
+
+    def _box_block(self, block: int) -> tuple[np.ndarray, Boxes]:
+        """The boxes of frames ``block * BOX_BLOCK_FRAMES`` onwards (at most that many), in one
+        vectorised evaluation of the agents: (F + 1,) offsets of each frame's first box, and
+        the boxes, frame by frame."""
+        frames = np.arange(block * BOX_BLOCK_FRAMES, min((block + 1) * BOX_BLOCK_FRAMES, len(self)))
+        poses = self.agents.poses(frames * FRAME_DT_S)
+        frame_of_box, boxes = self.boxes_of_frames(frames, poses)
+        starts = np.searchsorted(frame_of_box, np.append(frames, frames[-1] + 1))
+        return starts, boxes
 
     def boxes_of_frames(self, frames: np.ndarray, poses: Poses) -> tuple[np.ndarray, Boxes]:
         """Boxes of several frames at once: ``poses`` (F, A, ...) at ``frames`` (F,).

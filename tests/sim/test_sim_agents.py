@@ -69,3 +69,26 @@ def test_nobody_overlaps_the_ego_and_vehicles_do_not_overlap(twin09):
         for x in veh:
             for y in veh[veh > x]:
                 assert not polys[x].intersects(polys[y]), (i, b.track_id[x], b.track_id[y])
+
+
+def test_boxes_kept_in_blocks_are_those_of_each_frame_alone(twin09):
+    """Scenario.boxes evaluates the agents for BOX_BLOCK_FRAMES frames at once and keeps
+    them: every frame, at block edges and the last one included, gets exactly the boxes its
+    own poses give, as copies a caller may change."""
+    import pytest
+
+    from flowcore.sim.scenario import BOX_BLOCK_FRAMES
+
+    n = len(twin09)
+    frames = [0, 1, BOX_BLOCK_FRAMES - 1, BOX_BLOCK_FRAMES, 5 * BOX_BLOCK_FRAMES + 3, n - 1]
+    for i in frames:
+        kept, alone = twin09.boxes(i), twin09.boxes(i, twin09.agent_poses(i))
+        assert len(alone) > 0
+        for name in ("centre_lidar", "size_lwh", "yaw_rad", "track_id", "cls"):
+            np.testing.assert_array_equal(getattr(kept, name), getattr(alone, name))
+    b = twin09.boxes(1)
+    b.centre_lidar[:] = 1e6
+    assert np.abs(twin09.boxes(1).centre_lidar).max() < 1e3
+    for bad in (-1, n):
+        with pytest.raises(IndexError, match="outside"):
+            twin09.boxes(bad)
