@@ -225,23 +225,23 @@ def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
     PyTorch eager fp32 with the previous shipped call (both directions as a batch of two
     through the encoder, on the previous shipped tiles,
     :data:`flowcore.bench.runtimes.PREVIOUS_TILE_CELLS`, whatever the checkpoint's own
-    tile) and the previous shipped architecture
-    (:func:`flowcore.bench.runtimes.previous_network`: the +-20 correlation window),
-    interleaved: the ratio of the architecture, runtime, tile and staging choices."""
+    tile) and the previous shipped network
+    (:func:`flowcore.bench.runtimes.reference_network`: the width-0.5 network shipped until
+    2026-12-24 at the +-20 correlation window, where the package ships it), interleaved:
+    the ratio of the network, runtime, tile and staging choices."""
     import torch
 
-    from flowcore.bench.runtimes import (
-        PREVIOUS_TILE_CELLS,
-        previous_max_displacement,
-        previous_network,
-    )
+    from flowcore.bench.runtimes import PREVIOUS_TILE_CELLS, reference_network
     from flowcore.losses import upsample_flow
     from flowcore.model.staged import GridEncodings, StagedPair
     from flowcore.model.tiling import tiled_flow
 
     pipeline = state.pipeline()
     model = pipeline.model
-    previous_model = previous_network(model, pipeline.model_config)
+    reference = reference_network(
+        model, pipeline.model_config, serves_default=not state.model_info().untrained
+    )
+    previous_model = reference.network
     pairs = []
     for i in frames:
         g1 = pipeline.grids(state.frame(seq, i - 1))
@@ -290,9 +290,11 @@ def _reference_flow_ms(state, seq: str, frames: list[int]) -> dict:
     out = {
         "name": (
             "PyTorch eager fp32, model(cat(a, b), cat(b, a)) on the previous tiles, the "
-            "previous architecture (+-20 correlation window)"
+            f"previous network: {reference.name}"
         ),
-        "reference_max_displacement": previous_max_displacement(pipeline.model_config),
+        "reference_network": reference.name,
+        "reference_width_mult": reference.config.width_mult,
+        "reference_max_displacement": reference.config.max_displacement,
         "reference_tile_cells": PREVIOUS_TILE_CELLS,
         "served_tile_cells": pipeline.tile_cells,
         "served_ms": _median(served),

@@ -57,7 +57,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=Path,
         default=None,
         metavar="CKPT",
-        help="model checkpoint (default: shipped)",
+        help="model checkpoint, or width05 (the width-0.5 network shipped until 2026-12-24); "
+        "default: the shipped one",
     )
     p.add_argument(
         "--camera-checkpoint",

@@ -200,15 +200,26 @@ class FlowPipeline:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, **kwargs) -> FlowPipeline:
-        """Load ``path``, or the shipped default checkpoint when None (no download).
+        """Load ``path``, or the shipped default checkpoint when None (no download). A
+        ``path`` that is no file but a shipped network's name ("default", "width05":
+        :data:`flowcore.train.default.SHIPPED_NETWORKS`) loads that network.
 
         A checkpoint trained on windows (``crop_cells`` recorded in it) runs on tiles of
         :func:`default_tile_cells` unless ``tile_cells`` is passed (None = whole grid).
         """
         from flowcore.train.checkpoint import load_model
-        from flowcore.train.default import default_checkpoint_path
+        from flowcore.train.default import (
+            SHIPPED_NETWORKS,
+            default_checkpoint_path,
+            named_checkpoint_path,
+        )
 
-        path = Path(path) if path is not None else default_checkpoint_path()
+        if path is None:
+            path = default_checkpoint_path()
+        elif not Path(path).exists() and str(path) in SHIPPED_NETWORKS:
+            path = Path(named_checkpoint_path(str(path)))
+        else:
+            path = Path(path)
         model, ckpt = load_model(path)
         extra = ckpt.extra
         if "loss_config" in extra and "loss_config" not in kwargs:

@@ -11,9 +11,12 @@ Variants (each where it can run here; a skipped one says why):
 
 - ``eager_fp32_reference``: the previous shipped path, ``model(cat(a, b), cat(b, a))``
   (the encoder runs on each grid twice), PyTorch eager fp32, on the previous shipped
-  architecture (:func:`previous_network`: FlowNetC's +-20 correlation window, the served
-  weights with zeros on the displacements the narrowing dropped, so the same flow at
-  the old cost): the reference of the ratios and of the flow differences;
+  network (:func:`reference_network`). Serving the shipped width-0.25 network: the
+  width-0.5 ``width05`` shipped until 2026-12-24, in FlowNetC's +-20 correlation window
+  (the issue-19 baseline's network and cost); flow differences are then taken to the
+  served network's ``pytorch_fp32`` flow. Otherwise the served weights at +-20 (zeros on
+  the displacements the narrowing dropped: the same flow at the old cost), the reference
+  of the ratios and of the flow differences alike;
 - ``pytorch_fp32``: ``forward_pair`` (each grid through the encoder once), eager fp32;
 - ``pytorch_bf16``: the same under bf16 autocast (only where the CPU has bf16 units);
 - ``pytorch_fp32_forward_first``: the app's first image after a jump
@@ -35,6 +38,7 @@ import contextlib
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -75,6 +79,53 @@ def previous_network(model: torch.nn.Module, config) -> torch.nn.Module:
     state = {k: v.float() for k, v in model.state_dict().items()}
     wide.load_state_dict(widen_correlation(state, config, wide_config))
     return wide.eval()
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The network the ratios are taken against. ``same_weights``: it carries the served
+    network's weights (then it gives the served flow, and flow differences are taken to
+    it); otherwise they are taken to the served network's own eager fp32 flow."""
+
+    network: torch.nn.Module
+    config: object
+    name: str
+    same_weights: bool
+
+
+def reference_network(model: torch.nn.Module, config, *, serves_default: bool) -> Reference:
+    """What the benches time the served network against: the previous shipped call's
+    network. Serving the shipped checkpoint where the package also ships ``width05`` (the
+    width-0.5 network shipped until 2026-12-24) of another width: ``width05`` in the +-20
+    architecture, the network and cost users had (the issue-19 baseline). Otherwise:
+    :func:`previous_network` (the served weights at +-20)."""
+    import dataclasses
+
+    from flowcore.errors import FlowvizError
+    from flowcore.train.checkpoint import load_model
+    from flowcore.train.default import named_checkpoint_path
+
+    if serves_default and hasattr(model, "encode"):
+        try:
+            previous, ckpt = load_model(named_checkpoint_path("width05"))
+        except FlowvizError:
+            previous = None
+        if previous is not None and ckpt.model_config.width_mult != config.width_mult:
+            pc = ckpt.model_config
+            wide_md = previous_max_displacement(pc)
+            return Reference(
+                previous_network(previous.float().eval(), pc),
+                dataclasses.replace(pc, max_displacement=wide_md),
+                f"width05.pt (width {pc.width_mult}, shipped until 2026-12-24) at +-{wide_md}",
+                same_weights=False,
+            )
+    wide_md = previous_max_displacement(config)
+    return Reference(
+        previous_network(model, config),
+        dataclasses.replace(config, max_displacement=wide_md),
+        f"the served weights at +-{wide_md}",
+        same_weights=True,
+    )
 
 
 def previous_max_displacement(config) -> int:
@@ -182,6 +233,7 @@ def time_runtimes(*, repeats: int = 5, calibration_pairs: int = 8, compile: bool
         "tiles": (split_tiles(x1, tile, ov), split_tiles(x2, tile, ov)),
         "one_pass": (x1, x2),
     }
+    reference = reference_network(model, config, serves_default=not origin["untrained"])
     out: dict = {
         **origin,
         "model": {k: getattr(config, k) for k in config.__dataclass_fields__},
@@ -191,7 +243,9 @@ def time_runtimes(*, repeats: int = 5, calibration_pairs: int = 8, compile: bool
         "threads": torch.get_num_threads(),
         "cpu_fast_bf16": cpu_has_fast_bf16(),
         "reference": "eager_fp32_reference",
-        "reference_max_displacement": previous_max_displacement(config),
+        "reference_network": reference.name,
+        "reference_width_mult": reference.config.width_mult,
+        "reference_max_displacement": reference.config.max_displacement,
         "workloads": {},
     }
     if tile != PREVIOUS_TILE_CELLS and hasattr(model, "encode"):
@@ -209,6 +263,7 @@ def time_runtimes(*, repeats: int = 5, calibration_pairs: int = 8, compile: bool
             tile if wname == "tiles" else None,
             pipeline,
             compile=compile,
+            reference=reference,
         )
     return out
 
@@ -276,13 +331,25 @@ def _tile_choice(model, x1, x2, tile: int, overlap: int, repeats: int) -> dict:
 
 
 def _time_workload(
-    model, config, a, b, repeats, calib_pairs, tile, pipeline, *, compile: bool = True
+    model,
+    config,
+    a,
+    b,
+    repeats,
+    calib_pairs,
+    tile,
+    pipeline,
+    *,
+    compile: bool = True,
+    reference: Reference | None = None,
 ) -> dict:
     n = a.shape[0]
     fns: dict[str, Callable[[], tuple]] = {}
     skipped: dict[str, str] = {}
     build_s: dict[str, float] = {}
-    previous = previous_network(model, config)
+    if reference is None:
+        reference = reference_network(model, config, serves_default=False)
+    previous = reference.network
 
     def eager_reference():
         with torch.inference_mode():
@@ -359,7 +426,10 @@ def _time_workload(
             skipped["openvino_int8"] = f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
     else:
         skipped["openvino_int8"] = "openvino is not installed"
-    ref = eager_reference()
+    # the flow every variant is held to: the reference's where it carries the served
+    # weights, else the served network's own eager fp32 flow (the reference row's
+    # difference is then the two networks', not a runtime's)
+    ref = eager_reference() if reference.same_weights else fns["pytorch_fp32"]()
 
     def difference(out):  # a forward-only variant is compared on its forward flow
         return flow_difference((out[0], ref[1] if out[1] is None else out[1]), ref)
@@ -384,6 +454,10 @@ def _time_workload(
             versions[r] = runtime_version(r)
     return {
         "input_shape": list(a.shape),
+        "reference_network": reference.name,
+        "flow_differences_to": "eager_fp32_reference"
+        if reference.same_weights
+        else "pytorch_fp32 (the served network)",
         "rows": rows,
         "skipped": skipped,
         "runtime_versions": versions,

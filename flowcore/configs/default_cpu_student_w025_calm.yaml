@@ -14,5 +14,5 @@ blur: {enabled: true, sigma_start_cells: 2.0, sigma_end_cells: 2.0}
 augment: {enabled: true, rotation_deg: 10.0, translation_m: 3.5, relative_rotation_deg: 2.0, relative_shift_cells: 6}
 schedule: {batch_size: 4, lr: 5.0e-05, lr_constant_epochs: 52, lr_halve_every_epochs: 10, epochs: 52, max_steps: 12000, weight_decay: 0.0}
 teacher: {enabled: true, weight: 1.0, margin_cells: 32, max_motion_disagreement_m: 0.25, mover_weight: 5.0, labels: {mover_flow: search, claim_objects: true, grow_cells: 3}}
-mimic: {network: default, weight: 1.0}
+mimic: {network: width05, weight: 1.0}
 run: {seed: 3, log_every: 1, checkpoint_every: 25, num_threads: 1, keep_every: 100, init_checkpoint: campaign/s2_latest.pt, bf16: auto}

@@ -1,7 +1,7 @@
 # t7 of docs/campaign.md: default_cpu_teacher_160 (t6) at half its learning rate (t6 swung away
 # after 250 steps at 2e-4), with the label's movers weighted 5x in the teacher term
 # (flowcore/teacher/weights.py; movers are 1-2 % of the confident cells), snapshots every 100.
-# The default recipe (issue 16; beyond the paper): the shipped network continued with the
+# The default recipe (issue 16; beyond the paper): the width-0.5 network (width05) continued with the
 # label-free teacher distilled into it (flowcore/teacher: KISS-ICP ego flow on static cells,
 # one translation per moving cluster, a per-cell confidence), beside the paper's objective
 # without the motion term (docs/results.md "The teacher"). Snapshots are chosen on twin 08;
@@ -16,4 +16,4 @@ blur: {enabled: true, sigma_start_cells: 2.0, sigma_end_cells: 2.0}
 augment: {enabled: true, rotation_deg: 10.0, translation_m: 3.5, relative_rotation_deg: 2.0, relative_shift_cells: 6}
 schedule: {batch_size: 4, lr: 1.0e-04, lr_constant_epochs: 52, lr_halve_every_epochs: 10, epochs: 52, max_steps: 6000, weight_decay: 0.0}
 teacher: {enabled: true, weight: 1.0, margin_cells: 32, max_motion_disagreement_m: 0.25, mover_weight: 5.0}  # labels: flowcore.teacher.TeacherConfig defaults
-run: {seed: 3, log_every: 1, checkpoint_every: 25, num_threads: 1, keep_every: 100, init_checkpoint: default, bf16: auto}
+run: {seed: 3, log_every: 1, checkpoint_every: 25, num_threads: 1, keep_every: 100, init_checkpoint: width05, bf16: auto}

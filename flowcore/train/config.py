@@ -243,14 +243,14 @@ class ProxyConfig:
 class DistillConfig:
     """Not in the paper: transform-consistency distillation (:mod:`flowcore.train.distill`).
 
-    With a ``teacher`` checkpoint (a path, or "default" for the shipped network) every
-    step also regresses, with weight ``weight``, the teacher's flow of the pair as it is,
-    carried through the relative rotation and shift of ``augment`` (relative_rotation_deg,
-    relative_shift_cells, which the student's second grid gets) and through up to
-    ``patches`` rectangles of ``patch_rows`` x ``patch_cols`` cells moved by up to
-    ``patch_shift_cells``, on the cells where the teacher's warped residual is below
-    ``residual_max`` (normalised layer units). The paper's objective keeps training on the
-    student's pair. null teacher: off.
+    With a ``teacher`` checkpoint (a path, or a shipped network's name: "default",
+    "width05") every step also regresses, with weight ``weight``, the teacher's flow of
+    the pair as it is, carried through the relative rotation and shift of ``augment``
+    (relative_rotation_deg, relative_shift_cells, which the student's second grid gets)
+    and through up to ``patches`` rectangles of ``patch_rows`` x ``patch_cols`` cells
+    moved by up to ``patch_shift_cells``, on the cells where the teacher's warped residual
+    is below ``residual_max`` (normalised layer units). The paper's objective keeps
+    training on the student's pair. null teacher: off.
     """
 
     teacher: str | None = None
@@ -325,7 +325,8 @@ class TeacherTrainConfig:
 class MimicConfig:
     """Not in the paper: a student learns a frozen network's flow (knowledge
     distillation, Hinton et al. 2015; :mod:`flowcore.train.mimic`). With a ``network``
-    checkpoint (a path, or "default" for the shipped one), every step adds ``weight`` x
+    checkpoint (a path, or a shipped network's name: "default", "width05"), every step
+    adds ``weight`` x
     the multi-scale EPE between the student's flows and that network's flows of the same
     (blurred) pair, both directions, every cell, each level against the same level. It
     stacks with the other terms (``teacher`` included): the student can be narrower than
@@ -363,7 +364,7 @@ class RunConfig:
     keep_every: int | None = None
     # Start from these weights (a fresh optimiser, step 0) instead of a random init; a
     # resumed run ignores it. Relative paths are relative to the working directory;
-    # "default" is the shipped network.
+    # "default" is the shipped network, "width05" the width-0.5 one shipped until 2026-12-24.
     init_checkpoint: str | None = None
     # Run both directions (g1 -> g2 and g2 -> g1) as one network pass of 2B pairs (the
     # same flows: the network has no batch statistics), with the shared encoder run once

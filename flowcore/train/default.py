@@ -10,6 +10,11 @@ from flowcore.paths import PACKAGE_DIR
 
 CHECKPOINT_DIR = PACKAGE_DIR / "checkpoints"
 DEFAULT_NAME = "default.pt"
+# The networks shipped in the package, by the name a training config may give instead of a
+# path (run.init_checkpoint, mimic.network, distill.teacher): "default" is the one served;
+# "width05" the width-0.5 network served until 2026-12-24 (t8's mean at +-4), the start of
+# the width-0.5 recipes and the network the width-0.25 students copy (docs/campaign.md).
+SHIPPED_NETWORKS = {"default": DEFAULT_NAME, "width05": "width05.pt"}
 
 
 def shipped_path(name: str, what: str = "checkpoint") -> Path:
@@ -24,6 +29,13 @@ def shipped_path(name: str, what: str = "checkpoint") -> Path:
 def default_checkpoint_path() -> Path:
     """Path of the shipped checkpoint; raises FlowvizError if this build ships none."""
     return shipped_path(DEFAULT_NAME)
+
+
+def named_checkpoint_path(path: str) -> str | Path:
+    """A checkpoint path as given, or the shipped network a name of
+    :data:`SHIPPED_NETWORKS` stands for (FlowvizError if this build ships none)."""
+    name = SHIPPED_NETWORKS.get(path)
+    return path if name is None else shipped_path(name)
 
 
 def sha256_of(path: str | Path) -> str:

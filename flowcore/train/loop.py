@@ -326,7 +326,8 @@ def _load_teacher(config: TrainConfig, dev) -> torch.nn.Module:
 
 
 def _load_frozen(path: str, dev) -> torch.nn.Module:
-    """The network of checkpoint ``path`` (or "default"), frozen, in eval mode."""
+    """The network of checkpoint ``path`` (or a shipped network's name), frozen, in eval
+    mode."""
     from flowcore.train.checkpoint import load_model
 
     net, _ = load_model(_checkpoint_path(path))
@@ -359,7 +360,7 @@ def _with_mimic(
 
 
 def init_state(path: str, model_config) -> dict:
-    """The weights a run starts from: checkpoint ``path`` (or "default") for
+    """The weights a run starts from: checkpoint ``path`` (or a shipped network's name) for
     ``model_config``. A checkpoint whose network is wider, in its correlation window or
     its channels, is cut down to it (:func:`flowcore.model.surgery.narrow_correlation`,
     :func:`flowcore.model.surgery.narrow_width`: a narrower student's start). One whose
@@ -404,10 +405,11 @@ def init_state(path: str, model_config) -> dict:
 
 
 def _checkpoint_path(path: str):
-    """A checkpoint path, or the shipped network for "default"."""
-    from flowcore.train.default import default_checkpoint_path
+    """A checkpoint path, or a shipped network's name ("default", "width05":
+    :data:`flowcore.train.default.SHIPPED_NETWORKS`)."""
+    from flowcore.train.default import named_checkpoint_path
 
-    return default_checkpoint_path() if path == "default" else path
+    return named_checkpoint_path(path)
 
 
 def _with_distill(result, flows_fw, teacher, dbatch, g1b, occ1, sigma, config, dev) -> _StepResult:

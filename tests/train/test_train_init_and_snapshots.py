@@ -162,18 +162,18 @@ def test_init_checkpoint_with_another_correlation_window(tmp_path, config, start
             )
 
 
-def test_the_shipped_network_starts_the_recipes_of_the_wider_window():
-    """The shipped checkpoint is +-4; the recipes written for FlowNetC's +-20 (and `flowviz
-    bench train`, which runs one) start from it widened."""
+def test_the_shipped_width05_network_starts_the_recipes_of_the_wider_window():
+    """The shipped width-0.5 checkpoint (width05) is +-4; the recipes written for
+    FlowNetC's +-20 (and `flowviz bench train`, which runs one) start from it widened."""
     from flowcore.model.surgery import CONV3_1_WEIGHT, kept_displacement_channels
     from flowcore.train.config import shipped_config_path
-    from flowcore.train.default import default_checkpoint_path
+    from flowcore.train.default import named_checkpoint_path
     from flowcore.train.loop import init_state
 
-    shipped = load_checkpoint(default_checkpoint_path())
+    shipped = load_checkpoint(named_checkpoint_path("width05"))
     recipe = load_train_config(shipped_config_path("default_cpu_teacher_160_search")).model
     assert recipe.max_displacement > shipped.model_config.max_displacement
-    state = init_state("default", recipe)
+    state = init_state("width05", recipe)
     build_model(recipe).load_state_dict(state)  # every tensor fits the wider network
     kept = kept_displacement_channels(recipe, shipped.model_config)
     added = torch.ones(state[CONV3_1_WEIGHT].shape[1], dtype=torch.bool)
@@ -181,6 +181,30 @@ def test_the_shipped_network_starts_the_recipes_of_the_wider_window():
     added[[redirection + k for k in kept]] = False
     added[:redirection] = False
     assert not state[CONV3_1_WEIGHT][:, added].any()  # the added displacements read nothing
+
+
+def test_every_shipped_recipe_starts_from_and_copies_networks_that_fit_it():
+    """Each shipped training config that names a shipped network (run.init_checkpoint,
+    mimic.network, distill.teacher: "default", "width05") gets one that its model can
+    start from, cut or widened, and a frozen network that loads. The served network is
+    the width-0.25 student, so a width-0.5 recipe naming "default" would be refused."""
+    from flowcore.paths import PACKAGE_DIR
+    from flowcore.train.default import SHIPPED_NETWORKS, named_checkpoint_path
+    from flowcore.train.loop import init_state
+
+    checked = 0
+    for path in sorted((PACKAGE_DIR / "configs").glob("*.yaml")):
+        if path.stem.startswith("camera"):
+            continue
+        cfg = load_train_config(path)
+        if cfg.run.init_checkpoint in SHIPPED_NETWORKS:
+            build_model(cfg.model).load_state_dict(init_state(cfg.run.init_checkpoint, cfg.model))
+            checked += 1
+        for frozen in (cfg.mimic.network, cfg.distill.teacher):
+            if frozen in SHIPPED_NETWORKS:
+                load_model(named_checkpoint_path(frozen))
+                checked += 1
+    assert checked >= 8  # the five teacher recipes' starts, the students' start and copy
 
 
 def test_init_checkpoint_of_a_wider_network_is_cut_down(tmp_path, config):
@@ -217,3 +241,24 @@ def test_a_crafted_wide_checkpoint_is_refused_with_a_clear_error(tmp_path, confi
     )
     with pytest.raises(CheckpointError, match="crafted.pt"):
         init_state(str(path), config.model)
+
+
+def test_the_shipped_networks_load_by_name_and_a_file_of_that_name_comes_first(
+    tmp_path, monkeypatch
+):
+    """`--checkpoint width05` (eval, extract, serve) loads the width-0.5 network shipped
+    until 2026-12-24; the served default is the width-0.25 student on 160-cell tiles. A
+    file called "width05" in the working directory is taken as the file it is."""
+    from flowcore.pipeline import FlowPipeline
+    from flowcore.train.checkpoint import save_checkpoint
+
+    served, previous = FlowPipeline.from_checkpoint(None), FlowPipeline.from_checkpoint("width05")
+    assert served.model_config.width_mult == 0.25 and served.tile_cells == 160
+    assert previous.model_config.width_mult == 0.5
+    assert previous.model_config.max_displacement == served.model_config.max_displacement == 4
+    cfg = dataclasses.replace(served.model_config, width_mult=0.125)
+    save_checkpoint(tmp_path / "width05", build_model(cfg), cfg)
+    monkeypatch.chdir(tmp_path)
+    assert FlowPipeline.from_checkpoint("width05").model_config.width_mult == 0.125
+    with pytest.raises(CheckpointError, match="does not exist"):
+        FlowPipeline.from_checkpoint("width06")
