@@ -529,11 +529,14 @@ class AppState:
             grid_2 = self._grid_ready(seq, index)
             with self._compute_gate:
                 t0 = time.perf_counter()
-                self._grid_ahead(seq, index + 1, pipeline)  # the next scan, during the network
                 flow = pipeline.run_flow(
                     frame_1, frame_2, grid_1=grid_1, grid_2=grid_2, defer_backward=True
                 )
                 wall_ms = 1000.0 * (time.perf_counter() - t0)
+            # The next scan, after the flow: gridded during the network it took a core from
+            # the network's two threads (a step's network 101 -> 141 ms on 2 cores, AVX2);
+            # now it overlaps the image, the analysis and the time before the next click.
+            self._grid_ahead(seq, index + 1, pipeline)
             # the analysis comes after the flow is shown (or when a client asks for it first)
             entry = PairEntry(flow, key, pipeline.analyse)
             with self.lock:

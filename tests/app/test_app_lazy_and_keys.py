@@ -97,11 +97,29 @@ def test_the_cache_is_keyed_on_the_weights_not_a_counter(state, counted):
     assert counted["flow"] == [(1, 2), (1, 2)]
 
 
-def test_the_next_scan_is_gridded_while_the_network_runs(state, monkeypatch):
-    state.pair("09", 2)
+def test_the_next_scan_is_gridded_once_the_flow_is_there(state, monkeypatch):
+    """Frame 3's grid is started when pair 2's flow is done (not during its network, whose
+    two threads it would slow on a 2-core CPU), and pair 3 takes it."""
+    events = []
+    original_ahead, original_flow = type(state)._grid_ahead, FlowPipeline.run_flow
+
+    def ahead(self, seq, index, pipeline):
+        events.append(f"grid {index}")
+        return original_ahead(self, seq, index, pipeline)
+
+    def flow(self, *args, **kw):
+        out = original_flow(self, *args, **kw)
+        events.append("flow")
+        return out
+
+    with monkeypatch.context() as m:
+        m.setattr(type(state), "_grid_ahead", ahead)
+        m.setattr(FlowPipeline, "run_flow", flow)
+        state.pair("09", 2)
+    assert events == ["flow", "grid 3"]
     with state.lock:
         pending = state._grids.get(("09", 3))
-    assert pending is not None  # frame 3's grid was started during pair 2's network
+    assert pending is not None
     grid = pending.result(timeout=30)
     grids = []
     original = FlowPipeline.run_flow
