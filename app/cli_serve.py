@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from app.config import ServeConfig
+from flowcore.train.default import CHECKPOINT_HELP
 
 DEFAULT_PORT = 8000
 DEFAULT_VISER_PORT = 8080
@@ -57,8 +58,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=Path,
         default=None,
         metavar="CKPT",
-        help="model checkpoint, or width05 (the width-0.5 network shipped until 2026-12-24); "
-        "default: the shipped one",
+        help=CHECKPOINT_HELP,
     )
     p.add_argument(
         "--camera-checkpoint",

@@ -43,13 +43,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from flowcore.sources import DATA_ROOT_HELP
 
     p.add_argument("--data", type=Path, default=None, help=DATA_ROOT_HELP)
-    p.add_argument(
-        "--checkpoint",
-        type=Path,
-        default=None,
-        help="a checkpoint file, or width05 (the width-0.5 network shipped until "
-        "2026-12-24); default: the shipped checkpoint",
-    )
+    from flowcore.train.default import CHECKPOINT_HELP
+
+    p.add_argument("--checkpoint", type=Path, default=None, help=CHECKPOINT_HELP)
     p.add_argument(
         "--refine",
         choices=REFINE_MODES,

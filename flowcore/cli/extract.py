@@ -61,13 +61,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="occupied",
         help="cells to explain: every occupied cell (default) or those >= 0.3 m above ground",
     )
-    p.add_argument(
-        "--checkpoint",
-        type=Path,
-        default=None,
-        help="a checkpoint file, or width05 (the width-0.5 network shipped until "
-        "2026-12-24); default: the shipped checkpoint",
-    )
+    from flowcore.train.default import CHECKPOINT_HELP
+
+    p.add_argument("--checkpoint", type=Path, default=None, help=CHECKPOINT_HELP)
     p.add_argument(
         "--refine",
         choices=REFINE_MODES,

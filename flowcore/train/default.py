@@ -15,6 +15,11 @@ DEFAULT_NAME = "default.pt"
 # "width05" the width-0.5 network served until 2026-12-24 (t8's mean at +-4), the start of
 # the width-0.5 recipes and the network the width-0.25 students copy (docs/campaign.md).
 SHIPPED_NETWORKS = {"default": DEFAULT_NAME, "width05": "width05.pt"}
+# the --checkpoint help of serve, eval and extract
+CHECKPOINT_HELP = (
+    "a checkpoint file, or width05 (the width-0.5 network shipped until 2026-12-24); "
+    "default: the shipped checkpoint"
+)
 
 
 def shipped_path(name: str, what: str = "checkpoint") -> Path:
