@@ -108,6 +108,32 @@ def test_a_narrowed_network_is_timed_against_the_previous_wide_architecture():
     assert previous_max_displacement(cfg) == 20
 
 
+def test_the_shipped_student_is_timed_against_the_width05_network_it_replaced():
+    """Serving the shipped width-0.25 checkpoint, the reference is width05 (width 0.5,
+    shipped until 2026-12-24) at +-20: another network, so flow differences are taken to
+    the served network's own flow, and the reference row's is the networks' difference."""
+    from flowcore.bench.runtimes import _time_workload, reference_network
+    from flowcore.pipeline import FlowPipeline
+
+    served = FlowPipeline.from_checkpoint(None)
+    model, cfg = served.model, served.model_config
+    ref = reference_network(model, cfg, serves_default=True)
+    assert not ref.same_weights and "width05" in ref.name
+    assert (ref.config.width_mult, ref.config.max_displacement) == (0.5, 20)
+    assert ref.network.context_encoder.layers["conv3_1"][0].in_channels > 441
+    # not serving the default (a finetuned copy, an explicit file): its own weights at +-20
+    own = reference_network(model, cfg, serves_default=False)
+    assert own.same_weights and own.config.width_mult == cfg.width_mult
+    torch.manual_seed(0)
+    a, b = torch.rand(1, 5, 64, 64), torch.rand(1, 5, 64, 64)
+    out = _time_workload(model, cfg, a, b, 1, [], None, None, compile=False, reference=ref)
+    assert out["flow_differences_to"].startswith("pytorch_fp32")
+    rows = out["rows"]
+    assert rows["pytorch_fp32"]["flow_max_abs_diff_cells"] == 0
+    assert rows["pytorch_fp32_forward_first"]["flow_max_abs_diff_cells"] < 1e-4
+    assert rows["eager_fp32_reference"]["flow_max_abs_diff_cells"] > 1e-3  # another network
+
+
 def test_tile_choice_times_the_checkpoints_tiles_beside_the_previous_ones():
     """A checkpoint shipped with another tile is timed against the previous 160-cell tiles
     in the same run: 2 x 2 tiles of 208 on a 400-cell grid against 3 x 3 of 160."""
