@@ -105,26 +105,21 @@ def reference_network(model: torch.nn.Module, config, *, serves_default: bool) -
     from flowcore.train.checkpoint import load_model
     from flowcore.train.default import named_checkpoint_path
 
+    net, cfg, name = model, config, "the served weights"
     if serves_default and hasattr(model, "encode"):
         try:
             previous, ckpt = load_model(named_checkpoint_path("width05"))
+            if ckpt.model_config.width_mult != config.width_mult:
+                net, cfg = previous, ckpt.model_config
+                name = f"width05.pt (width {cfg.width_mult}, shipped until 2026-12-24)"
         except FlowvizError:
-            previous = None
-        if previous is not None and ckpt.model_config.width_mult != config.width_mult:
-            pc = ckpt.model_config
-            wide_md = previous_max_displacement(pc)
-            return Reference(
-                previous_network(previous.float().eval(), pc),
-                dataclasses.replace(pc, max_displacement=wide_md),
-                f"width05.pt (width {pc.width_mult}, shipped until 2026-12-24) at +-{wide_md}",
-                same_weights=False,
-            )
-    wide_md = previous_max_displacement(config)
+            pass  # a build without width05: the served weights
+    wide_md = previous_max_displacement(cfg)
     return Reference(
-        previous_network(model, config),
-        dataclasses.replace(config, max_displacement=wide_md),
-        f"the served weights at +-{wide_md}",
-        same_weights=True,
+        previous_network(net, cfg),
+        dataclasses.replace(cfg, max_displacement=wide_md),
+        f"{name} at +-{wide_md}",
+        same_weights=net is model,
     )
 
 
