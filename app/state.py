@@ -530,7 +530,12 @@ class AppState:
             with self._compute_gate:
                 t0 = time.perf_counter()
                 flow = pipeline.run_flow(
-                    frame_1, frame_2, grid_1=grid_1, grid_2=grid_2, defer_backward=True
+                    frame_1,
+                    frame_2,
+                    grid_1=grid_1,
+                    grid_2=grid_2,
+                    defer_backward=True,
+                    grid_0=self._previous_grid(seq, index, prev, pipeline),
                 )
                 wall_ms = 1000.0 * (time.perf_counter() - t0)
             # The next scan, after the flow: gridded during the network it took a core from
@@ -551,6 +556,20 @@ class AppState:
                 self._inflight.pop(key, None)
             fut.set_exception(exc)
             raise
+
+    def _previous_grid(
+        self, seq: str, index: int, prev: PairEntry | None, pipeline: FlowPipeline
+    ) -> Callable[[], GridMap | None]:
+        """What makes the grid of frame index-2, the scan before the pair (index-1, index)
+        that the refinement reads for slow walkers (flowcore.refine.refine_walkers): the
+        previous pair's first grid where it is cached, else frame index-2 gridded when the
+        analysis first asks (never before the first image). None for the pair (0, 1)."""
+        if index < 2:
+            return lambda: None
+        if prev is not None:
+            grid = prev.flow.grid_1
+            return lambda: grid
+        return lambda: pipeline.grids(self.frame(seq, index - 2))
 
     def _remember_motion(self, seq: str, key: ResultKey, T_2_from_1: np.ndarray) -> None:
         """Keep the pair's motion for the trajectory (survives cache eviction; 128 B a pair).

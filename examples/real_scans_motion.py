@@ -70,7 +70,8 @@ def main() -> int:
         pipe = FlowPipeline.from_checkpoint(None if ck == "default" else ck, **tile)
         dts, dys = [], []
         for i, T_kiss in enumerate(kiss):
-            r = pipe.run(frames[i], frames[i + 1])
+            before = frames[i - 1] if i > 0 else None  # the refinement's walkers read it
+            r = pipe.run(frames[i], frames[i + 1], grid_0=pipe.previous_grid(before))
             T_net = r.T_2_from_1
             movers, moving_pct = "-", "-"
             if r.refined_moving_mask is not None:

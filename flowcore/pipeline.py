@@ -31,10 +31,13 @@ from flowcore.model.tiling import tiled_pair_flow
 from flowcore.refine import (
     DEFAULT_REFINE,
     EGO_SECOND_PASS_SIGMAS_CELLS,
+    RefinedFlow,
     check_refine_mode,
     ego_cells,
+    ego_flow_before,
     refine_ego,
     refine_objects,
+    refine_walkers,
     refined_static_cells,
 )
 from flowcore.train.blur import blur_layers
@@ -139,6 +142,14 @@ class PairFlow:
     # the flows are the network's (the pipeline's own, or a FlowFn marked network_flow):
     # the pipeline's refinement applies to them, never to a baseline's
     refinable: bool = True
+    # the grid of the scan before frame_1 (a GridMap, or None where the sequence has none),
+    # made when the refinement first reads it (flowcore.refine.refine_walkers)
+    previous: Deferred = field(default_factory=lambda: Deferred.ready(None))
+
+    @property
+    def grid_0(self) -> GridMap | None:
+        """The previous scan's grid (frame index_1 - 1), made now if it was deferred."""
+        return self.previous.get()
 
     @property
     def bw(self) -> torch.Tensor:
@@ -354,14 +365,23 @@ class FlowPipeline:
         grid_1: GridMap | None = None,
         grid_2: GridMap | None = None,
         flow_fn: FlowFn | None = None,
+        grid_0: GridMap | Callable[[], GridMap | None] | None = None,
     ) -> PairResult:
         """The pair's result. ``grid_1`` / ``grid_2`` reuse grid maps already computed for
         the frames (the previous pair's ``grid_2`` is this pair's ``grid_1``); ``flow_fn``
         replaces the network (baselines, ground truth) and gets the same analysis, so every
-        method is scored the same way."""
+        method is scored the same way. ``grid_0``: the grid of the scan before ``frame_1``
+        (or what makes it, called only by the refinement), for the walkers of
+        :func:`flowcore.refine.refine_walkers`; None where the sequence has no such scan."""
         return self.analyse(
-            self.run_flow(frame_1, frame_2, grid_1=grid_1, grid_2=grid_2, flow_fn=flow_fn)
+            self.run_flow(
+                frame_1, frame_2, grid_1=grid_1, grid_2=grid_2, flow_fn=flow_fn, grid_0=grid_0
+            )
         )
+
+    def previous_grid(self, frame_0: Frame | None) -> Callable[[], GridMap | None]:
+        """What makes the ``grid_0`` of :meth:`run` from the previous scan (None: none)."""
+        return lambda: None if frame_0 is None else self.grids(frame_0)
 
     def run_flow(
         self,
@@ -372,6 +392,7 @@ class FlowPipeline:
         grid_2: GridMap | None = None,
         flow_fn: FlowFn | None = None,
         defer_backward: bool = False,
+        grid_0: GridMap | Callable[[], GridMap | None] | None = None,
     ) -> PairFlow:
         """The first half of :meth:`run`: grids and both flows, no analysis (what the first
         image of a frame needs; :meth:`analyse` adds the rest). ``defer_backward``: where the
@@ -392,7 +413,10 @@ class FlowPipeline:
             fw, backward = fw.to(x1), Deferred.ready(bw.to(x1))
         t["inference"] = _ms(t0)
         refinable = flow_fn is None or bool(getattr(flow_fn, "network_flow", False))
-        return PairFlow(frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, backward, t, refinable)
+        previous = Deferred(grid_0) if callable(grid_0) else Deferred.ready(grid_0)
+        return PairFlow(
+            frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, backward, t, refinable, previous
+        )
 
     def analyse(self, flow: PairFlow) -> PairResult:
         """The second half of :meth:`run`: losses, rigid fit, masks, boxes, metrics."""
@@ -401,9 +425,10 @@ class FlowPipeline:
         bw = f.bw  # the network's backward direction, computed now if it was deferred
         t_bw = {"inference_backward": f.backward.elapsed_ms} if deferred else {}
         t0 = time.perf_counter()
+        refine = check_refine_mode(self.refine) if f.refinable else "none"
         result = self._analyse(
             f.frame_1, f.frame_2, f.grid_1, f.grid_2, f.x1, f.x2, f.occ1, f.occ2, f.fw, bw,
-            refine=check_refine_mode(self.refine) if f.refinable else "none",
+            refine=refine, grid_0=f.grid_0 if refine != "none" else None,
         )  # fmt: skip
         t_refine = result.timings_ms  # {"refine": ms} where the flow was refined
         t_analysis = round(_ms(t0) - sum(t_refine.values()), 2)
@@ -412,7 +437,20 @@ class FlowPipeline:
 
     @torch.inference_mode()
     def _analyse(
-        self, frame_1, frame_2, g1, g2, x1, x2, occ1, occ2, fw, bw, *, refine: str = "none"
+        self,
+        frame_1,
+        frame_2,
+        g1,
+        g2,
+        x1,
+        x2,
+        occ1,
+        occ2,
+        fw,
+        bw,
+        *,
+        refine: str = "none",
+        grid_0: GridMap | None = None,
     ) -> PairResult:
         a = analyse_pair(
             x1,
@@ -457,6 +495,16 @@ class FlowPipeline:
                 refined = (refined + (motion_2 - motion)).astype(np.float32)
                 T_2_from_1, motion = T_2, motion_2
                 yaw = float(np.arctan2(T_2_from_1[1, 0], T_2_from_1[0, 0]))
+            if grid_0 is not None:  # the scan before: slow walkers (flowcore.refine)
+                ego_bw = ego_flow_before(
+                    g1.layer("max_height"), grid_0.layer("max_height"), occ,
+                    RefinedFlow(refined, refined_moving, 0), motion, T_2_from_1, self.spec,
+                )  # fmt: skip
+                walk = refine_walkers(
+                    layer_image_u8(grid_0), layer_image_u8(g1), layer_image_u8(g2),
+                    refined, refined_moving, motion, ego_bw,
+                )  # fmt: skip
+                refined, refined_moving = walk.flow, walk.moving
             timings["refine"] = _ms(t0)
         out_flow = refined if refined is not None else flow_fw
         # only boxes whose centre lies on the grid can be moved by its flow (labels reach 80 m)

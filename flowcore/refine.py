@@ -31,6 +31,12 @@ are run with the network's flow in the place of DIS:
 - every mover's shift is then refined below the cell (:func:`refine_mover_shifts`);
 - every other cell (empty, doubted, an unclear cluster) keeps the network's flow.
 
+**Walkers, from the scan before** (:func:`refine_walkers`): where the pipeline is given
+the scan before frame 1 (``FlowPipeline.run(grid_0=...)``: the eval, the app and the
+extraction give it wherever the sequence has one), each small object still on the ego flow
+gets one constant velocity over the three scans (:func:`fit_walker`), taken when it is
+clearly better than standing still and each scan alone agrees with it.
+
 **The ego motion, second pass** (:func:`refined_static_cells`): in ``ego_objects`` the
 registration runs once more, at sigma 0.5 cell, on the tall cells the refinement left on
 the ego flow (no mover, no doubted cell), and every flow moves with it.
@@ -83,6 +89,17 @@ MOVER_SUBCELL_MIN_CELLS = 8
 MOVER_SUBCELL_SIGMA_CELLS = 0.5
 MOVER_SUBCELL_ITERATIONS = 5
 MOVER_SUBCELL_MAX_CHANGE_CELLS = 1.0
+# refine_walkers, chosen on twin 08 and held to the real scans (docs/model.md,
+# "Walkers from three scans"): a constant velocity per small object still on the ego flow,
+# searched on this grid of velocities (cells per frame) over the scans before and after;
+# taken when it is at least this fast, costs at most this share of standing still, and
+# each scan alone finds a velocity within this many cells of it
+WALKER_RADIUS_CELLS = 2.5
+WALKER_STEP_CELLS = 0.25
+WALKER_SIGMA_CELLS = 0.5
+WALKER_MARGIN = 0.5
+WALKER_MIN_SPEED_CELLS = 0.75
+WALKER_MAX_DISAGREE_CELLS = 0.5
 
 
 @dataclass(frozen=True)
@@ -303,6 +320,175 @@ def refine_small_objects(
             n_objects += 1
         else:
             flow[:, rows, cols] = ego
+    return RefinedFlow(flow, moving, n_objects)
+
+
+@dataclass(frozen=True)
+class WalkerFit:
+    """One small object's velocity over three scans (cells per frame, d_col / d_row,
+    beyond the ego flow): ``velocity`` the joint best, ``forward`` / ``backward`` what the
+    next / previous scan alone prefers; ``ratio`` the joint cost at ``velocity`` over the
+    cost of standing still."""
+
+    velocity: np.ndarray
+    forward: np.ndarray
+    backward: np.ndarray
+    ratio: float
+
+    @property
+    def walks(self) -> bool:
+        """Whether the fit is taken (:data:`WALKER_MARGIN`, :data:`WALKER_MIN_SPEED_CELLS`,
+        :data:`WALKER_MAX_DISAGREE_CELLS`)."""
+        return bool(
+            self.ratio <= WALKER_MARGIN
+            and np.hypot(*self.velocity) >= WALKER_MIN_SPEED_CELLS
+            and np.hypot(*(self.forward - self.velocity)) <= WALKER_MAX_DISAGREE_CELLS
+            and np.hypot(*(self.backward - self.velocity)) <= WALKER_MAX_DISAGREE_CELLS
+        )
+
+
+def walker_velocities(radius: float = WALKER_RADIUS_CELLS, step: float = WALKER_STEP_CELLS):
+    """(K, 2) the velocities searched (cells per frame, d_col / d_row), (0, 0) among them."""
+    g = step * np.arange(-round(radius / step), round(radius / step) + 1)
+    return np.stack(np.meshgrid(g, g, indexing="xy"), -1).reshape(-1, 2)
+
+
+def fit_walker(
+    smooth_0: np.ndarray,
+    smooth_1: np.ndarray,
+    smooth_2: np.ndarray,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    ego_fw_colrow: np.ndarray,
+    ego_bw_colrow: np.ndarray,
+    *,
+    cap_u8: float = 85.0,
+) -> WalkerFit:
+    """The constant velocity v that best explains an object's frame-1 heights in both other
+    scans: frame 2 at x + ego_fw(x) + v and frame 0 at x + ego_bw(x) - v.
+
+    Args:
+        smooth_0, smooth_1, smooth_2: (H, W) float max-height images (u8 units) of the
+            scans before, at and after frame 1, smoothed (:data:`WALKER_SIGMA_CELLS`).
+        rows, cols: (N,) the object's frame-1 cells.
+        ego_fw_colrow, ego_bw_colrow: (2, N) the ego flows to frame 2 and to frame 0 there.
+    """
+    V = walker_velocities()
+    v1 = smooth_1[rows, cols][None]
+
+    def cost(image, ego, sign):  # (K,) mean capped |h_1 - h_other| bilinear, 0 off the grid
+        at_r = rows[None] + ego[1][None] + sign * V[:, 1:2]
+        at_c = cols[None] + ego[0][None] + sign * V[:, 0:1]
+        at = np.stack([at_r.ravel(), at_c.ravel()])
+        h = ndimage.map_coordinates(image, at, order=1, cval=0.0).reshape(at_r.shape)
+        return np.minimum(np.abs(h - v1), cap_u8).mean(axis=1)
+
+    c_fw, c_bw = cost(smooth_2, ego_fw_colrow, 1.0), cost(smooth_0, ego_bw_colrow, -1.0)
+    joint = c_fw + c_bw
+    still = int(np.argmin(np.abs(V).sum(axis=1)))
+    best = int(np.argmin(joint))
+    return WalkerFit(
+        velocity=V[best].astype(np.float32),
+        forward=V[int(np.argmin(c_fw))].astype(np.float32),
+        backward=V[int(np.argmin(c_bw))].astype(np.float32),
+        ratio=float(joint[best] / max(joint[still], 1e-9)),
+    )
+
+
+def walker_candidates(image_1_u8: np.ndarray, moving: np.ndarray):
+    """The objects :func:`refine_walkers` tests: each 8-connected set of tall cells (the
+    teacher's 0.3 m) of :data:`SMALL_OBJECT_CELLS` size with no cell in ``moving``, as
+    (rows (N,), cols (N,)) int64 arrays of its frame-1 cells."""
+    from flowcore.eval.baselines import MAX_HEIGHT_RANGE_M
+
+    cut_u8 = REFINE_LABELS.height_cut_m / MAX_HEIGHT_RANGE_M * 255.0
+    labels, n = ndimage.label(np.asarray(image_1_u8) > cut_u8, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    lo, hi = SMALL_OBJECT_CELLS
+    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+        if sl is None or not lo <= sizes[k] <= hi:
+            continue
+        inside = labels[sl] == k
+        if np.asarray(moving)[sl][inside].any():
+            continue
+        rows, cols = np.nonzero(inside)
+        yield rows + sl[0].start, cols + sl[1].start
+
+
+def smoothed_for_walkers(*images_u8: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The (H, W) uint8 images as float64, smoothed at :data:`WALKER_SIGMA_CELLS`."""
+    return tuple(
+        ndimage.gaussian_filter(np.asarray(i, np.float64), WALKER_SIGMA_CELLS) for i in images_u8
+    )
+
+
+def ego_flow_before(
+    max_height_1_m: np.ndarray,
+    max_height_0_m: np.ndarray,
+    occupancy_1: np.ndarray,
+    refined: RefinedFlow,
+    ego_fw_cells: np.ndarray,
+    T_2_from_1: np.ndarray,
+    spec: GridSpec,
+) -> np.ndarray:
+    """(2, H, W) float32 the ego flow f_{0<-1} to the scan before, at frame-1 cells: the
+    two max-height images registered (:func:`refine_ego`) on the cells the refinement left
+    static (:func:`refined_static_cells`), from the constant-velocity start
+    inverse(``T_2_from_1``)."""
+    from flowcore.grid.gt import ego_flow_cells
+
+    static = refined_static_cells(max_height_1_m, occupancy_1, refined, ego_fw_cells)
+    T_0_from_1 = refine_ego(
+        max_height_1_m, max_height_0_m, static, np.linalg.inv(np.asarray(T_2_from_1)), spec
+    )
+    return ego_flow_cells(T_0_from_1, spec).astype(np.float32)
+
+
+def refine_walkers(
+    image_0_u8: np.ndarray,
+    image_1_u8: np.ndarray,
+    image_2_u8: np.ndarray,
+    flow_cells: np.ndarray,
+    moving: np.ndarray,
+    ego_fw_cells: np.ndarray,
+    ego_bw_cells: np.ndarray,
+) -> RefinedFlow:
+    """The small tall objects the two-scan refinement left on the ego flow, tested for a
+    slow constant velocity over three scans (frame 0 before, frame 2 after frame 1).
+
+    A walker moves about 0.8 cell per frame on the twin, below the 2 cells the two-scan
+    rule (:func:`refine_small_objects`) needs to tell it from a still object's noise; over
+    three scans it moves twice that, and a still object's noise does not repeat the same
+    way in both. Each object of :func:`walker_candidates` gets :func:`fit_walker`; where
+    :attr:`WalkerFit.walks`, its cells take ``ego_fw + velocity`` and join the movers.
+
+    Args:
+        image_0_u8, image_1_u8, image_2_u8: (H, W) uint8 max-height images, 0 = empty.
+        flow_cells: (2, H, W) the flow so far; moving: (H, W) bool, the movers so far.
+        ego_fw_cells: (2, H, W) the ego flow f_{2<-1}; ego_bw_cells: (2, H, W) f_{0<-1}
+            (:func:`ego_flow_before`), both at frame-1 cells.
+
+    Returns:
+        flow and movers with the walkers set; n_objects: walkers found.
+    """
+    flow = np.array(flow_cells, dtype=np.float32, copy=True)
+    moving = np.array(moving, dtype=bool, copy=True)
+    candidates = list(walker_candidates(image_1_u8, moving))
+    if not candidates:
+        return RefinedFlow(flow, moving, 0)
+    s0, s1, s2 = smoothed_for_walkers(image_0_u8, image_1_u8, image_2_u8)
+    ego_fw, ego_bw = np.asarray(ego_fw_cells), np.asarray(ego_bw_cells)
+    n_objects = 0
+    for rows, cols in candidates:
+        e_fw = ego_fw[:, rows, cols].astype(np.float64)
+        e_bw = ego_bw[:, rows, cols].astype(np.float64)
+        fit = fit_walker(s0, s1, s2, rows, cols, e_fw, e_bw)
+        if fit.walks:
+            flow[:, rows, cols] = (e_fw + fit.velocity[:, None]).astype(np.float32)
+            moving[rows, cols] = True
+            n_objects += 1
     return RefinedFlow(flow, moving, n_objects)
 
 

@@ -170,7 +170,10 @@ def run(args: argparse.Namespace) -> int:
         f"flowviz extract: {args.flow} flow of pair ({frame_1.index}, {frame_2.index})",
         file=sys.stderr,
     )
-    flow = pair_flow(args.flow, frame_1, frame_2, spec, pipeline=pipeline, cells=args.cells)
+    frame_0 = seq.frame(args.frame - 2) if args.frame >= 2 else None
+    flow = pair_flow(
+        args.flow, frame_1, frame_2, spec, pipeline=pipeline, cells=args.cells, frame_0=frame_0
+    )
     extraction = extract_motions(
         flow.flow_cells, flow.weights, spec, depth=args.depth, config=config
     )

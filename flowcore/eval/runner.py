@@ -84,6 +84,9 @@ def evaluate(
     flow_diff = {"max": 0.0, "sum": 0.0, "n": 0}
     accs = {name: MethodAccumulator(name) for name in methods}
     frame_prev, grid_prev = seq.frame(frames.start), None
+    # the scan before each pair's first, for the refinement's walkers (flowcore.refine): a
+    # pair's result does not depend on where the range starts
+    grid_before = pipeline.previous_grid(seq.frame(frames.start - 1) if frames.start > 0 else None)
     # The bar is closed on errors too, so it is not redrawn after the error message.
     with progress_bar(progress, len(frames) - 1, "eval") as bar:
         for i in range(frames.start, frames.stop - 1):
@@ -91,7 +94,12 @@ def evaluate(
             grid_next = None
             for name, fn in methods.items():  # every method sees the same two grids
                 r = pipeline.run(
-                    frame_prev, frame_next, grid_1=grid_prev, grid_2=grid_next, flow_fn=fn
+                    frame_prev,
+                    frame_next,
+                    grid_1=grid_prev,
+                    grid_2=grid_next,
+                    flow_fn=fn,
+                    grid_0=grid_before,
                 )
                 ms = r.timings_ms["inference"] + r.timings_ms.get("refine", 0.0)
                 if name == "network":
@@ -107,6 +115,7 @@ def evaluate(
                     flow_diff["max"] = max(flow_diff["max"], float(d.max()))
                     flow_diff["sum"] += float(d.mean())
                     flow_diff["n"] += 1
+            grid_before = grid_prev
             frame_prev, grid_prev = frame_next, grid_next
             bar.update(1)
     rows = [

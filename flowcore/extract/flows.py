@@ -106,12 +106,14 @@ def pair_flow(
     pipeline=None,
     grid_config: GridConfig | None = None,
     cells: str = "occupied",
+    frame_0: Frame | None = None,
 ) -> PairFlow:
     """The flow of the pair (frame_1 -> frame_2) from ``source`` on the grid ``spec``,
     weighted on ``cells`` (see the module docstring).
 
     ``pipeline`` (a :class:`~flowcore.pipeline.FlowPipeline` on the same spec) is needed
-    for ``model`` only.
+    for ``model`` only; ``frame_0``, the scan before ``frame_1`` (None: none), is what its
+    refinement reads for slow walkers (:func:`flowcore.refine.refine_walkers`).
     """
     if source not in FLOW_SOURCES:
         raise FlowvizError(f"unknown flow source {source!r}; sources: {', '.join(FLOW_SOURCES)}")
@@ -123,7 +125,7 @@ def pair_flow(
             raise ValueError(f"pipeline grid {pipeline.spec} differs from {spec}")
         # the pipeline's answer: the network's flow, refined where the pipeline refines
         # (FlowPipeline.refine, flowcore.refine)
-        r = pipeline.run(frame_1, frame_2)
+        r = pipeline.run(frame_1, frame_2, grid_0=pipeline.previous_grid(frame_0))
         flow = PairFlow(r.output_flow, r.occupancy_1.astype(np.float32), "model")
         return select_cells(flow, r.grid_1, cells)
     if source == "gt":

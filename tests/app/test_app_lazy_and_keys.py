@@ -147,3 +147,28 @@ def test_analysis_settings_ignore_only_the_weights():
     base = LossConfig()
     assert analysis_settings(replace(base, w_data=3.0, w_mask_reg=0.1)) == analysis_settings(base)
     assert analysis_settings(replace(base, occ_alpha1=0.5)) != analysis_settings(base)
+
+
+def test_the_analysis_reads_the_scan_before_the_pair(state, monkeypatch):
+    """The refinement's walkers (flowcore.refine.refine_walkers) read frame index-2: the
+    previous pair's first grid where it is cached, else frame index-2 gridded when the
+    analysis asks, never before the first image; the pair (0, 1) has none."""
+    seen = {}
+    analyse = FlowPipeline.analyse
+
+    def spy(self, flow):
+        made_before = flow.previous.done
+        seen[flow.frame_2.index] = (made_before, flow.grid_0, flow.grid_1)
+        return analyse(self, flow)
+
+    monkeypatch.setattr(FlowPipeline, "analyse", spy)
+    state.analysed(state.pair("09", 1))
+    assert seen[1][1] is None
+    state.analysed(state.pair("09", 3))  # a jump: pair (1, 2) is not cached
+    made_before, grid_0, _ = seen[3]
+    assert not made_before  # made when the analysis asked, not for the first image
+    np.testing.assert_array_equal(
+        grid_0.layers, state.pipeline().grids(state.frame("09", 1)).layers
+    )
+    state.analysed(state.pair("09", 4))  # a step: pair (2, 3) is cached
+    assert seen[4][1] is seen[3][2]  # its first grid, reused, not made again

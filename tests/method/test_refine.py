@@ -16,6 +16,7 @@ from flowcore.refine import (
     refine_mover_shifts,
     refine_objects,
     refine_small_objects,
+    refine_walkers,
 )
 
 
@@ -123,6 +124,60 @@ def test_a_movers_shift_is_refined_below_the_cell():
     np.testing.assert_array_equal(out[:, ~moving], flow[:, ~moving])  # only the mover
     # no mover: nothing changes
     np.testing.assert_array_equal(refine_mover_shifts(a, b, flow, np.zeros_like(moving), ego), flow)
+
+
+def _blob(rows, cols, r0: float, c0: float, peak_m: float) -> np.ndarray:
+    """(H, W) uint8 max-height image of a round object (1.5 cells wide) at (r0, c0)."""
+    h = peak_m * np.exp(-(((rows - r0) / 1.5) ** 2 + ((cols - c0) / 1.5) ** 2))
+    return np.clip(h / 3.0 * 255.0, 0, 255).astype(np.uint8)
+
+
+def test_a_walker_is_found_over_three_scans_and_a_post_stays():
+    # the ego moves 2 columns a frame; a walker steps 0.8 row a frame beyond it (below the
+    # two-scan rule's 2 cells), a post stands still. Frame 0 is before frame 1, frame 2 after.
+    rows, cols = np.mgrid[0:64, 0:64].astype(np.float64)
+    walker = [_blob(rows, cols, 20.0 + 0.8 * (k - 1), 20.0 + 2.0 * k, 1.7) for k in range(3)]
+    post = [_blob(rows, cols, 40.0, 40.0 + 2.0 * k, 1.2) for k in range(3)]
+    i0, i1, i2 = (np.maximum(w, p) for w, p in zip(walker, post, strict=True))
+    ego_fw, ego_bw = np.zeros((2, 64, 64), np.float32), np.zeros((2, 64, 64), np.float32)
+    ego_fw[0], ego_bw[0] = 2.0, -2.0
+    out = refine_walkers(i0, i1, i2, ego_fw.copy(), np.zeros((64, 64), bool), ego_fw, ego_bw)
+    w1 = walker[1] > 0.3 / 3.0 * 255.0
+    assert out.n_objects == 1 and out.moving[w1].all() and out.moving.sum() == w1.sum()
+    np.testing.assert_allclose(out.flow[1, w1], 0.75, atol=0.01)  # the 0.25-cell search
+    np.testing.assert_array_equal(out.flow[0, w1], 2.0)
+    np.testing.assert_array_equal(out.flow[:, ~w1], ego_fw[:, ~w1])  # the post stays
+    # a walker already held by a mover is left as it is
+    kept = refine_walkers(i0, i1, i2, ego_fw.copy(), w1, ego_fw, ego_bw)
+    assert kept.n_objects == 0
+    np.testing.assert_array_equal(kept.flow, ego_fw)
+    # a step that the scan before does not repeat (noise in one scan) is not a walker
+    jitter = refine_walkers(i1, i1, i2, ego_fw.copy(), np.zeros((64, 64), bool), ego_fw, ego_bw)
+    assert jitter.n_objects == 0
+
+
+def test_the_pipeline_reads_the_scan_before_only_to_refine():
+    from flowcore.sources import open_sequence
+
+    seq = open_sequence("09")
+    f0, f1, f2 = seq.frame(0), seq.frame(1), seq.frame(2)
+    pipe = FlowPipeline.untrained(refine="ego_objects")
+    asked = []
+
+    def before():
+        asked.append(1)
+        return pipe.grids(f0)
+
+    flow = pipe.run_flow(f1, f2, grid_0=before)
+    assert not asked  # not before the analysis
+    r = pipe.analyse(flow)
+    assert asked == [1] and r.refined_flow is not None
+    two = pipe.run(f1, f2, grid_1=r.grid_1, grid_2=r.grid_2)  # without it: two scans
+    np.testing.assert_array_equal(two.flow_fw, r.flow_fw)
+    # a baseline's flow is not refined, and the scan before is never made for it
+    asked.clear()
+    pipe.run(f1, f2, flow_fn=lambda i: (torch.zeros((1, 2, *i.spec.shape)),) * 2, grid_0=before)
+    assert not asked
 
 
 def test_refine_modes_are_checked():
