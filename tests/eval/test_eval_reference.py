@@ -53,3 +53,34 @@ def test_a_different_network_shows_in_the_flow_difference():
             p.mul_(1.3)
     out = evaluate(StreetSequence(4), pipeline, frames=range(0, 4), progress=False, reference=other)
     assert out["reference_agreement"]["flow_max_abs_diff_cells"] > 0.0
+
+
+def test_each_pair_is_given_the_scan_before_it_whatever_the_range(monkeypatch):
+    """The refinement's walkers read the scan before each pair (flowcore.refine): the eval
+    gives frame i-1 to the pair (i, i+1), frame A-1 to the first pair of --frames A:B, and
+    nothing to the pair (0, 1); a pair's row does not depend on where the range starts."""
+    from flowcore.pipeline import FlowPipeline
+
+    pipeline = replace(small_pipeline(), refine="objects")
+    seen = []
+    analyse = FlowPipeline.analyse
+
+    def spy(self, flow):
+        if flow.refinable:
+            g0 = flow.grid_0
+            seen.append((flow.frame_1.index, None if g0 is None else g0.layers.copy()))
+        return analyse(self, flow)
+
+    monkeypatch.setattr(FlowPipeline, "analyse", spy)
+    seq = StreetSequence(5)
+    evaluate(seq, pipeline, frames=range(0, 4), progress=False, kiss_icp=False)
+    assert [i for i, _ in seen] == [0, 1, 2] and seen[0][1] is None
+    whole = dict(seen)
+    seen.clear()
+    evaluate(seq, pipeline, frames=range(2, 4), progress=False, kiss_icp=False)
+    ((i, g0),) = seen
+    assert i == 2 and g0 is not None
+    torch.testing.assert_close(torch.as_tensor(g0), torch.as_tensor(whole[2]))
+    torch.testing.assert_close(
+        torch.as_tensor(g0), torch.as_tensor(pipeline.grids(seq.frame(1)).layers)
+    )
