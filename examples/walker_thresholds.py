@@ -19,7 +19,6 @@ them. The shipped set is :data:`flowcore.refine.WALKER_MARGIN`,
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -27,6 +26,7 @@ import numpy as np
 
 from flowcore.eval.baselines import layer_image_u8
 from flowcore.frame import Frame
+from flowcore.paths import shared_data_dir
 from flowcore.pipeline import FlowPipeline
 from flowcore.refine import (
     WALKER_MARGIN,
@@ -40,10 +40,13 @@ from flowcore.refine import (
 )
 from flowcore.sources import open_sequence
 
-ROOT = Path(
-    os.environ.get("FLOWVIZ_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")
+SCANS = (
+    (shared_data_dir() or Path("../shared/data"))
+    / "kitti"
+    / "raw_scans"
+    / "velodyne_points"
+    / "data"
 )
-SCANS = ROOT / "kitti" / "raw_scans" / "velodyne_points" / "data"
 # (margin, least speed cells per frame, most disagreement cells)
 THRESHOLDS = [
     (0.5, 0.75, 99.0),
