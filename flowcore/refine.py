@@ -31,15 +31,15 @@ are run with the network's flow in the place of DIS:
 - every mover's shift is then refined below the cell (:func:`refine_mover_shifts`);
 - every other cell (empty, doubted, an unclear cluster) keeps the network's flow.
 
-**Walkers, from the scan before** (:func:`refine_walkers`): where the pipeline is given
+**The ego motion, second pass** (:func:`refined_static_cells`): in ``ego_objects`` the
+registration runs once more, at sigma 0.5 cell, on the tall cells the refinement left on
+the ego flow (no mover, no doubted cell), and every flow moves with it.
+
+**Walkers, from the scan before** (:func:`refine_walkers`), last: where the pipeline is given
 the scan before frame 1 (``FlowPipeline.run(grid_0=...)``: the eval, the app and the
 extraction give it wherever the sequence has one), each small object still on the ego flow
 gets one constant velocity over the three scans (:func:`fit_walker`), taken when it is
 clearly better than standing still and each scan alone agrees with it.
-
-**The ego motion, second pass** (:func:`refined_static_cells`): in ``ego_objects`` the
-registration runs once more, at sigma 0.5 cell, on the tall cells the refinement left on
-the ego flow (no mover, no doubted cell), and every flow moves with it.
 
 Nothing here is learned or reads ground truth; the network supplies the candidates and the
 ego motion, the registration the movers' translations. Pure numpy, (H, W) grids.
