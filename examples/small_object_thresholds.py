@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from scipy import ndimage
 
 from flowcore.eval.baselines import layer_image_u8
 from flowcore.frame import Frame
@@ -32,7 +31,6 @@ from flowcore.grid.gt import ego_flow_cells
 from flowcore.pipeline import FlowPipeline
 from flowcore.refine import (
     REFINE_LABELS,
-    SMALL_OBJECT_CELLS,
     SMALL_OBJECT_MARGIN,
     SMALL_OBJECT_MIN_AGREE,
     SMALL_OBJECT_MIN_SHIFT_CELLS,
@@ -41,6 +39,7 @@ from flowcore.refine import (
     height_cost,
     refine_ego,
     refine_objects,
+    small_tall_objects,
 )
 from flowcore.sources import open_sequence
 from flowcore.teacher.register import register_cluster
@@ -73,19 +72,9 @@ def object_features(pipe: FlowPipeline, f1: Frame, f2: Frame) -> list[dict]:
     ref = refine_objects(
         i1, i2, r.flow_fw, r.flow_bw, ego, occupancy_1=r.occupancy_1, small_objects=False
     )
-    cut_u8 = REFINE_LABELS.height_cut_m / 3.0 * 255.0
     tol_u8 = REFINE_LABELS.warp_tol_m / 3.0 * 255.0
-    labels, n = ndimage.label(i1 > cut_u8, structure=np.ones((3, 3), bool))
-    sizes = np.bincount(labels.ravel(), minlength=n + 1)
     out = []
-    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
-        if sl is None or not SMALL_OBJECT_CELLS[0] <= sizes[k] <= SMALL_OBJECT_CELLS[1]:
-            continue
-        inside = labels[sl] == k
-        if ref.moving[sl][inside].any():
-            continue
-        rows, cols = np.nonzero(inside)
-        rows, cols = rows + sl[0].start, cols + sl[1].start
+    for rows, cols in small_tall_objects(i1, ref.moving):
         e = ego[:, rows, cols]
         start = np.round((r.flow_fw[:, rows, cols] - e).mean(axis=1))
         fit = register_cluster(

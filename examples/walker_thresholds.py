@@ -5,7 +5,7 @@ the real scans (``docs/model.md``, "Walkers from three scans").
 
 For every ``step``-th frame t of ``frames`` on twin 08 (the validation twin), the pair
 (t, t+1) is refined on two scans as the shipped pipeline does, and every small tall object
-it leaves on the ego flow (:func:`flowcore.refine.walker_candidates`) gets the three-scan
+it leaves on the ego flow (:func:`flowcore.refine.small_tall_objects`) gets the three-scan
 velocity fit (:func:`flowcore.refine.fit_walker`, with the scan t-1). The same runs on the
 triples of the real KITTI scans in ``../shared/data``. Per threshold set (joint cost
 margin against standing still, least speed in cells per frame, most disagreement of each
@@ -35,8 +35,8 @@ from flowcore.refine import (
     RefinedFlow,
     ego_flow_before,
     fit_walker,
+    small_tall_objects,
     smoothed_for_walkers,
-    walker_candidates,
 )
 from flowcore.sources import open_sequence
 
@@ -71,7 +71,7 @@ def object_fits(pipe: FlowPipeline, f0: Frame, f1: Frame, f2: Frame) -> list[dic
     i0, i1, i2 = layer_image_u8(g0), layer_image_u8(r.grid_1), layer_image_u8(r.grid_2)
     s0, s1, s2 = smoothed_for_walkers(i0, i1, i2)
     out = []
-    for rows, cols in walker_candidates(i1, r.refined_moving_mask):
+    for rows, cols in small_tall_objects(i1, r.refined_moving_mask):
         e_fw = r.motion_flow[:, rows, cols].astype(np.float64)
         fit = fit_walker(s0, s1, s2, rows, cols, e_fw, ego_bw[:, rows, cols])
         true = None if r.gt_flow is None else (r.gt_flow[:, rows, cols] - e_fw).mean(axis=1)

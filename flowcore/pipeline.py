@@ -482,9 +482,8 @@ class FlowPipeline:
                 T_2_from_1 = refine_ego(h1, h2, cells, T_2_from_1, self.spec)
                 motion = ego_flow_cells(T_2_from_1, self.spec)
                 yaw = float(np.arctan2(T_2_from_1[1, 0], T_2_from_1[0, 0]))
-            ref = refine_objects(
-                layer_image_u8(g1), layer_image_u8(g2), flow_fw, flow_bw, motion, occupancy_1=occ
-            )
+            image_1, image_2 = layer_image_u8(g1), layer_image_u8(g2)
+            ref = refine_objects(image_1, image_2, flow_fw, flow_bw, motion, occupancy_1=occ)
             refined, refined_moving = ref.flow, ref.moving
             if refine == "ego_objects":  # once more on the cells the refinement left static
                 static = refined_static_cells(h1, occ, ref, motion)
@@ -501,7 +500,7 @@ class FlowPipeline:
                     RefinedFlow(refined, refined_moving, 0), motion, T_2_from_1, self.spec,
                 )  # fmt: skip
                 walk = refine_walkers(
-                    layer_image_u8(grid_0), layer_image_u8(g1), layer_image_u8(g2),
+                    layer_image_u8(grid_0), image_1, image_2,
                     refined, refined_moving, motion, ego_bw,
                 )  # fmt: skip
                 refined, refined_moving = walk.flow, walk.moving

@@ -255,6 +255,28 @@ def height_cost(image_1_u8, image_2_u8, rows, cols, flow_colrow, cap_u8: float =
     return float(np.minimum(np.abs(image_1_u8[rows, cols].astype(np.float32) - h2), cap_u8).mean())
 
 
+def small_tall_objects(image_1_u8: np.ndarray, moving: np.ndarray):
+    """The objects :func:`refine_small_objects` and :func:`refine_walkers` test: each
+    8-connected set of tall cells (the teacher's 0.3 m) of :data:`SMALL_OBJECT_CELLS` size
+    with no cell in ``moving``, as (rows (N,), cols (N,)) int64 arrays of its frame-1 cells."""
+    from flowcore.eval.baselines import MAX_HEIGHT_RANGE_M
+
+    cut_u8 = REFINE_LABELS.height_cut_m / MAX_HEIGHT_RANGE_M * 255.0
+    labels, n = ndimage.label(np.asarray(image_1_u8) > cut_u8, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    lo, hi = SMALL_OBJECT_CELLS
+    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+        if sl is None or not lo <= sizes[k] <= hi:
+            continue
+        inside = labels[sl] == k
+        if np.asarray(moving)[sl][inside].any():
+            continue
+        rows, cols = np.nonzero(inside)
+        yield rows + sl[0].start, cols + sl[1].start
+
+
 def refine_small_objects(
     image_1_u8: np.ndarray,
     image_2_u8: np.ndarray,
@@ -287,22 +309,12 @@ def refine_small_objects(
     """
     from flowcore.eval.baselines import MAX_HEIGHT_RANGE_M
 
-    cut_u8 = REFINE_LABELS.height_cut_m / MAX_HEIGHT_RANGE_M * 255.0
     tol_u8 = REFINE_LABELS.warp_tol_m / MAX_HEIGHT_RANGE_M * 255.0
-    labels, n = ndimage.label(image_1_u8 > cut_u8, structure=np.ones((3, 3), bool))
-    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    objects = list(small_tall_objects(image_1_u8, moving))
     flow = np.array(flow_cells, dtype=np.float32, copy=True)
     moving = np.array(moving, dtype=bool, copy=True)
-    lo, hi = SMALL_OBJECT_CELLS
     n_objects = 0
-    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
-        if sl is None or not lo <= sizes[k] <= hi:
-            continue
-        inside = labels[sl] == k
-        if moving[sl][inside].any():
-            continue
-        rows, cols = np.nonzero(inside)
-        rows, cols = rows + sl[0].start, cols + sl[1].start
+    for rows, cols in objects:
         ego = ego_flow_cells[:, rows, cols]
         start = np.round((network_flow_cells[:, rows, cols] - ego).mean(axis=1))
         fit = register_cluster(
@@ -395,28 +407,6 @@ def fit_walker(
     )
 
 
-def walker_candidates(image_1_u8: np.ndarray, moving: np.ndarray):
-    """The objects :func:`refine_walkers` tests: each 8-connected set of tall cells (the
-    teacher's 0.3 m) of :data:`SMALL_OBJECT_CELLS` size with no cell in ``moving``, as
-    (rows (N,), cols (N,)) int64 arrays of its frame-1 cells."""
-    from flowcore.eval.baselines import MAX_HEIGHT_RANGE_M
-
-    cut_u8 = REFINE_LABELS.height_cut_m / MAX_HEIGHT_RANGE_M * 255.0
-    labels, n = ndimage.label(np.asarray(image_1_u8) > cut_u8, structure=np.ones((3, 3), bool))
-    if n == 0:
-        return
-    sizes = np.bincount(labels.ravel(), minlength=n + 1)
-    lo, hi = SMALL_OBJECT_CELLS
-    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
-        if sl is None or not lo <= sizes[k] <= hi:
-            continue
-        inside = labels[sl] == k
-        if np.asarray(moving)[sl][inside].any():
-            continue
-        rows, cols = np.nonzero(inside)
-        yield rows + sl[0].start, cols + sl[1].start
-
-
 def smoothed_for_walkers(*images_u8: np.ndarray) -> tuple[np.ndarray, ...]:
     """The (H, W) uint8 images as float64, smoothed at :data:`WALKER_SIGMA_CELLS`."""
     return tuple(
@@ -461,7 +451,7 @@ def refine_walkers(
     A walker moves about 0.8 cell per frame on the twin, below the 2 cells the two-scan
     rule (:func:`refine_small_objects`) needs to tell it from a still object's noise; over
     three scans it moves twice that, and a still object's noise does not repeat the same
-    way in both. Each object of :func:`walker_candidates` gets :func:`fit_walker`; where
+    way in both. Each object of :func:`small_tall_objects` gets :func:`fit_walker`; where
     :attr:`WalkerFit.walks`, its cells take ``ego_fw + velocity`` and join the movers.
 
     Args:
@@ -475,7 +465,7 @@ def refine_walkers(
     """
     flow = np.array(flow_cells, dtype=np.float32, copy=True)
     moving = np.array(moving, dtype=bool, copy=True)
-    candidates = list(walker_candidates(image_1_u8, moving))
+    candidates = list(small_tall_objects(image_1_u8, moving))
     if not candidates:
         return RefinedFlow(flow, moving, 0)
     s0, s1, s2 = smoothed_for_walkers(image_0_u8, image_1_u8, image_2_u8)
