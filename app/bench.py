@@ -334,9 +334,12 @@ def _playback(state, seq: str, n: int, *, duration_s: float) -> dict:
         state.set_current(playing=False)
         unsubscribe()
         frames = max(len(shown) - 1, 0)  # the first event is the Play itself
+        # the rate between the first and the last frame shown (not frames / duration_s,
+        # which counts a frame due at the very end of the window or not, by a race)
+        span_s = shown[-1] - shown[1] if frames >= 2 else 0.0
         out[f"fps_{fps:g}"] = {
             "requested_fps": fps,
-            "reached_fps": round(frames / duration_s, 2),
+            "reached_fps": round((frames - 1) / span_s, 2) if span_s > 0 else 0.0,
             "frames_shown": frames,
             "seconds": duration_s,
         }

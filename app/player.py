@@ -51,9 +51,11 @@ class Player:
 
     def _loop(self) -> None:
         state = self._state
+        due: float | None = None  # when the next frame is due (monotonic s); None: paused
         while not self._stop.is_set():
             cur = state.current
             if not cur.playing:
+                due = None
                 self._wake.wait(timeout=0.5)
                 self._wake.clear()
                 continue
@@ -64,16 +66,22 @@ class Player:
             nxt = cur.frame + 1 if cur.frame + 1 < n else 1
             ahead = [(nxt + k - 1) % (n - 1) + 1 for k in range(1, state.config.prefetch_ahead + 1)]
             self._prefetcher.want(cur.seq, ahead)
-            t0 = time.monotonic()
+            period = 1.0 / cur.fps
+            if due is None:
+                due = time.monotonic() + period
             try:
                 state.pair(cur.seq, nxt)
             except Exception:
                 log.exception("playing stopped: frame %d of %s failed", nxt, cur.seq)
                 state.set_current(playing=False)
                 continue
-            remaining = 1.0 / cur.fps - (time.monotonic() - t0)
-            if remaining > 0 and self._stop.wait(remaining):
+            # Frames are due on a fixed clock, so the time spent showing one (the change
+            # event, its listeners) does not add up from frame to frame; a frame that was
+            # late restarts the clock instead of making later frames catch up in a burst.
+            now = time.monotonic()
+            if due - now > 0 and self._stop.wait(due - now):
                 return
+            due = max(due, now) + period
             latest = state.current
             if latest.playing and (latest.seq, latest.frame) == (cur.seq, cur.frame):
                 state.set_current(frame=nxt)

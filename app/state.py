@@ -33,6 +33,7 @@ from typing import Literal
 import numpy as np
 import torch
 
+from app.analysis_queue import AnalysisQueue
 from app.cache import CacheStats, LruCache
 from app.catalogue import Catalogue
 from app.config import ServeConfig
@@ -57,6 +58,8 @@ LOSS_WEIGHT_FIELDS: tuple[str, ...] = tuple(
     f.name for f in dataclasses.fields(LossConfig) if f.name.startswith("w_")
 )
 FRAME_CACHE_ENTRIES = 8
+# background analyses waiting at most (newest first; older ones are made when asked for)
+ANALYSIS_QUEUE_ENTRIES = 16
 MOTION_TABLES = 8
 MIN_FPS, MAX_FPS = 0.5, 30.0
 
@@ -170,7 +173,7 @@ class AppState:
         self._inflight: dict[ResultKey, Future] = {}
         # after a pair's flow: its analysis (losses, masks, fit) in the background, and the
         # next scan loaded and gridded while the network runs (one thread each)
-        self._analysis_pool = ThreadPoolExecutor(1, thread_name_prefix="flowviz-analysis")
+        self._analyses = AnalysisQueue(capacity=ANALYSIS_QUEUE_ENTRIES)  # newest first
         self._grid_pool = ThreadPoolExecutor(1, thread_name_prefix="flowviz-grid")
         self._grids: OrderedDict[tuple[str, int], Future] = OrderedDict()
         self._frames: OrderedDict[tuple[str, int], Frame] = OrderedDict()
@@ -465,10 +468,7 @@ class AppState:
             except Exception:  # shown again to whoever asks for the result
                 log.exception("analysis of %s frame %d failed", entry.key.seq, entry.key.index)
 
-        try:
-            self._analysis_pool.submit(job)
-        except RuntimeError:  # shut down: the state is closing
-            pass
+        self._analyses.submit(entry.key, job)  # False once closed: nothing to do then
 
     def _grid_ahead(self, seq: str, index: int, pipeline: FlowPipeline) -> None:
         """Load and grid frame ``index`` in the background (while the network runs)."""
@@ -765,7 +765,7 @@ class AppState:
         threads are stopped by :meth:`app.services.Services.close`."""
         self.end_polls()
         self.work.close()
-        self._analysis_pool.shutdown(wait=False, cancel_futures=True)
+        self._analyses.close()
         self._grid_pool.shutdown(wait=False, cancel_futures=True)
 
     @property
