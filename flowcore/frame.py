@@ -6,6 +6,7 @@ KITTI odometry, KITTI tracking and the synthetic twin are three sources of the s
 
 from __future__ import annotations
 
+import threading
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -63,6 +64,46 @@ class Boxes:
             self.track_id[keep],
             self.cls[keep],
         )
+
+
+class LazyBoxes(Boxes):
+    """Boxes made by ``make()`` when first read (once, whichever thread reads first).
+
+    The twin computes its agents' boxes from their tracks, some milliseconds a frame that
+    nothing before the first image needs (the grid, the network and the flow image read
+    only the scan): its frames carry these. Everything that reads a field, ``len`` or
+    :meth:`Boxes.select` gets the made boxes; a pickled copy is a plain :class:`Boxes`.
+    """
+
+    def __init__(self, make: Callable[[], Boxes]):  # noqa: D107 (no dataclass __init__)
+        object.__setattr__(self, "_make", make)
+        object.__setattr__(self, "_made", None)
+        object.__setattr__(self, "_lock", threading.Lock())
+
+    def made(self) -> Boxes:
+        """The boxes, made now if not yet."""
+        with self._lock:
+            if self._made is None:
+                object.__setattr__(self, "_made", self._make())
+                object.__setattr__(self, "_make", None)
+            return self._made
+
+    @property
+    def is_made(self) -> bool:
+        return self._made is not None
+
+    centre_lidar = property(lambda self: self.made().centre_lidar)  # type: ignore[assignment]
+    size_lwh = property(lambda self: self.made().size_lwh)  # type: ignore[assignment]
+    yaw_rad = property(lambda self: self.made().yaw_rad)  # type: ignore[assignment]
+    track_id = property(lambda self: self.made().track_id)  # type: ignore[assignment]
+    cls = property(lambda self: self.made().cls)  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return repr(self.made()).replace("Boxes(", "LazyBoxes(", 1)
+
+    def __reduce__(self):
+        b = self.made()
+        return (Boxes, (b.centre_lidar, b.size_lwh, b.yaw_rad, b.track_id, b.cls))
 
 
 @dataclass(frozen=True)
@@ -126,7 +167,8 @@ class Frame:
             (KITTI odometry 11-21 or a user's own drive: see :attr:`Sequence.has_poses`).
             Only ground truth and metrics need it; the grid, the network and the app's
             views do not.
-        boxes: labelled boxes in the lidar frame (may be empty).
+        boxes: labelled boxes in the lidar frame (may be empty; the twin's are a
+            :class:`LazyBoxes`, made when first read).
         timestamp_s: seconds since the sequence start.
         image: (H, W, 3) uint8 RGB left colour camera image, if a reader loaded one (the
             twin leaves it None and makes it on demand: use :attr:`image_2`).

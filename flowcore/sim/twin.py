@@ -26,7 +26,7 @@ import numpy as np
 
 from flowcore.conventions import FRAME_DT_S, invert_se3
 from flowcore.errors import FlowvizError
-from flowcore.frame import Boxes, CameraGT, Frame, Sequence
+from flowcore.frame import Boxes, CameraGT, Frame, LazyBoxes, Sequence
 from flowcore.kitti.calib import write_odometry_calib
 from flowcore.kitti.labels import write_tracking_labels
 from flowcore.kitti.poses import write_poses
@@ -175,7 +175,7 @@ class TwinSequence(Sequence):
             index=i,
             points_lidar=points,
             T_world_from_lidar=self._poses[i].copy(),
-            boxes=self.scenario.boxes(i),
+            boxes=LazyBoxes(partial(self.scenario.boxes, i)),  # made when first read
             timestamp_s=i * FRAME_DT_S,
             P2=self.calib.P2.copy(),
             T_cam2_from_lidar=self.calib.T_cam2_from_lidar,

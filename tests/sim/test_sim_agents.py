@@ -92,3 +92,39 @@ def test_boxes_kept_in_blocks_are_those_of_each_frame_alone(twin09):
     for bad in (-1, n):
         with pytest.raises(IndexError, match="outside"):
             twin09.boxes(bad)
+
+
+def test_a_twin_frame_makes_its_boxes_when_first_read(tmp_path, monkeypatch):
+    """The twin's frames carry LazyBoxes: opening a frame and gridding its scan computes
+    no box; the first read makes exactly the boxes Scenario.boxes gives, once, and a
+    pickled copy is plain Boxes with the same values."""
+    import pickle
+
+    from flowcore.frame import Boxes, LazyBoxes
+    from flowcore.grid import GridSpec, compute_grid
+    from flowcore.sim.scenario import Scenario
+    from flowcore.sim.twin import TwinSequence
+
+    seq = TwinSequence("04", root=tmp_path)
+    made = []
+    boxes = Scenario.boxes
+
+    def counting(self, index, poses=None):
+        made.append(index)
+        return boxes(self, index, poses)
+
+    monkeypatch.setattr(Scenario, "boxes", counting)
+    frame = seq.frame(20)
+    compute_grid(frame.points_lidar, GridSpec())
+    assert isinstance(frame.boxes, LazyBoxes) and not frame.boxes.is_made and made == []
+    n = len(frame.boxes)
+    assert n > 0 and made == [20] and frame.boxes.is_made
+    expected = boxes(seq.scenario, 20)
+    for name in ("centre_lidar", "size_lwh", "yaw_rad", "track_id", "cls"):
+        np.testing.assert_array_equal(getattr(frame.boxes, name), getattr(expected, name))
+    kept = frame.boxes.select(frame.boxes.track_id >= 0)
+    assert type(kept) is Boxes and len(kept) == int((expected.track_id >= 0).sum())
+    copy = pickle.loads(pickle.dumps(frame.boxes))
+    assert type(copy) is Boxes
+    np.testing.assert_array_equal(copy.centre_lidar, expected.centre_lidar)
+    assert made == [20]  # made once, whatever read it after
