@@ -20,10 +20,13 @@ from __future__ import annotations
 import logging
 import os
 import threading
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from collections.abc import Callable, Hashable
+from typing import TypeVar
 
 log = logging.getLogger("flowviz.app")
+
+T = TypeVar("T")
 
 # how much lower than the server's threads the worker runs (Linux nice increment)
 ANALYSIS_NICE = 10
@@ -55,6 +58,8 @@ class AnalysisQueue:
         self._name = name
         self._cv = threading.Condition()
         self._pending: OrderedDict[Hashable, Callable[[], None]] = OrderedDict()
+        # asked for by a caller who waits (:meth:`call`): run first, in order, never dropped
+        self._urgent: deque[Callable[[], None]] = deque()
         self._running: Hashable | None = None
         self._closed = False
         self._thread: threading.Thread | None = None
@@ -71,13 +76,50 @@ class AnalysisQueue:
             while len(self._pending) > self.capacity:
                 self._pending.popitem(last=False)
                 self.dropped += 1
-            if self._thread is None:
-                self._thread = threading.Thread(
-                    target=self._loop, name=f"flowviz-{self._name}", daemon=True
-                )
-                self._thread.start()
+            self._start()
             self._cv.notify()
             return True
+
+    def call(self, fn: Callable[[], T]) -> T:
+        """``fn()`` on the worker, before any background job, the caller waiting for its
+        value (or its exception). Run in the caller's thread where that is the worker
+        itself or the queue is closed. So every analysis runs on one thread, at the lower
+        priority: the network of the frames being played keeps the cores."""
+        if threading.current_thread() is self._thread:
+            return fn()
+        done = threading.Event()
+        out: list = []
+
+        def job() -> None:
+            try:
+                out.append((True, fn()))
+            except BaseException as exc:  # handed to the caller, who raises it
+                out.append((False, exc))
+            finally:
+                done.set()
+
+        with self._cv:
+            if self._closed:
+                queued = False
+            else:
+                self._urgent.append(job)
+                self._start()
+                self._cv.notify()
+                queued = True
+        if not queued:
+            return fn()
+        done.wait()
+        ok, value = out[0]
+        if not ok:
+            raise value
+        return value
+
+    def _start(self) -> None:  # under self._cv
+        if self._thread is None:
+            self._thread = threading.Thread(
+                target=self._loop, name=f"flowviz-{self._name}", daemon=True
+            )
+            self._thread.start()
 
     @property
     def pending(self) -> int:
@@ -88,25 +130,33 @@ class AnalysisQueue:
         """Wait until nothing waits nor runs (True), or ``timeout`` s pass (False)."""
         with self._cv:
             return self._cv.wait_for(
-                lambda: not self._pending and self._running is None, timeout=timeout
+                lambda: not self._pending and not self._urgent and self._running is None,
+                timeout=timeout,
             )
 
-    def close(self) -> None:
-        """Drop what waits and stop the worker after the job it runs (does not wait for it)."""
+    def close(self, timeout: float = 30.0) -> None:
+        """Drop what waits, let the job that runs end (at most ``timeout`` s) and stop the
+        worker: a worker still inside the network when the interpreter exits aborts it."""
         with self._cv:
             self._closed = True
             self._pending.clear()
-            self._cv.notify_all()
+            self._cv.notify_all()  # urgent jobs still run: their callers wait for them
+            thread = self._thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout)
 
     def _loop(self) -> None:
         lower_thread_priority(self._nice)
         while True:
             with self._cv:
-                while not self._pending and not self._closed:
+                while not self._pending and not self._urgent and not self._closed:
                     self._cv.wait()
-                if self._closed:
+                if self._urgent:  # a caller waits for it (run even when closing)
+                    key, job = "asked", self._urgent.popleft()
+                elif self._closed:
                     return
-                key, job = self._pending.popitem(last=True)  # the newest
+                else:
+                    key, job = self._pending.popitem(last=True)  # the newest
                 self._running = key
             try:
                 job()

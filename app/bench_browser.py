@@ -13,6 +13,12 @@ size), timed in the page with ``performance.now()``.
 * each with the embedded 3D viewer **shown** (the page's toggle on, viser rendering with
   SwiftShader in the same browser) and **hidden**.
 
+* **playback** (``play``): Play pressed on the page at 5 and at 10 fps, from frames not
+  computed, with the server computing ahead as ``flowviz serve`` does (``prefetch_ahead``
+  3) and the viewer hidden: after 10 s, each on-screen image's rate of new frames over
+  the last 8 s as the page logs them (the slowest is what its "reached N fps" label
+  says), and the frames per second the server moved.
+
 Before the first click the page is left to settle (its extraction panel, which follows
 the frame once it has stayed for a second, has run). Every run uses frames no other run
 touched, so "uncached" is uncached for every run. With
@@ -37,6 +43,8 @@ from pathlib import Path
 from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
+from app.config import ServeConfig
+
 CHROMIUM = Path("/usr/bin/chromium")
 ARGS = [
     "--headless",
@@ -48,6 +56,7 @@ ARGS = [
     "--no-first-run",
 ]
 TIMEOUT_MS = 180_000
+PREFETCH = ServeConfig.prefetch_ahead  # what `flowviz serve` computes ahead while playing
 
 # true when the page shows frame f with every on-screen image loaded for it
 ALL_SHOWN_JS = """(f) => {
@@ -143,6 +152,46 @@ def _one_run(browser, base: str, path: str, start: int, n: int, viewer: bool, st
         ctx.close()
 
 
+# per on-screen image: how many new frames it showed over the last ``span`` ms of playing
+# (the page's own log, the one its "reached N fps" label reads)
+PLAY_RATES_JS = """(span) => {
+  const ui = window.flowviz.ui, now = performance.now();
+  return Object.fromEntries(window.flowviz.frameImages().map((id) => [id,
+    (ui.shownLog[id] || []).filter((x) => now - x.t <= span).length / (span / 1000)]));
+}"""
+PLAY_S = 10.0  # seconds of playing per rate; the rates are read over the last 8
+
+
+def _play_run(browser, base: str, start: int, fps: float, state) -> dict:
+    """Press Play at ``fps`` from frame ``start`` (frames not computed yet) with the viewer
+    hidden; after :data:`PLAY_S` s, each on-screen image's rate of new frames over the last
+    8 s, as the page counts them, and what its "reached" label says."""
+    ctx = browser.new_context(viewport={"width": 1600, "height": 1250})
+    try:
+        ctx.add_init_script("localStorage.setItem('flowviz.viewer', '0')")
+        state.set_current(frame=start, playing=False, fps=fps)
+        page = ctx.new_page()
+        page.goto(base + "/")
+        page.wait_for_function(ALL_SHOWN_JS, arg=start, timeout=TIMEOUT_MS)
+        page.wait_for_function(SETTLED_JS, timeout=TIMEOUT_MS)
+        shown_before = state.current.frame
+        page.click("#play")
+        page.wait_for_timeout(int(1000 * PLAY_S))
+        rates = page.evaluate(PLAY_RATES_JS, 8000)
+        label = page.locator("#fps-reached").text_content()
+        state.set_current(playing=False)
+        frames = state.current.frame - shown_before
+        return {
+            "requested_fps": fps,
+            "page_reached_fps": round(min(rates.values()), 2) if rates else None,
+            "page_label": label,
+            "per_image_fps": {k: round(v, 2) for k, v in sorted(rates.items())},
+            "server_frames_per_s": round(frames / PLAY_S, 2),
+        }
+    finally:
+        ctx.close()
+
+
 def _ratio(a: dict | None, b: dict | None) -> float | None:
     if not a or not b or a.get("median") is None or not b.get("median"):
         return None
@@ -150,7 +199,11 @@ def _ratio(a: dict | None, b: dict | None) -> float | None:
 
 
 def run_browser(
-    *, seq: str = "09", frames: int = 4, reference_page: str | Path | None = None
+    *,
+    seq: str = "09",
+    frames: int = 4,
+    reference_page: str | Path | None = None,
+    play: bool = True,
 ) -> dict:
     """The figures of the module docstring as a dict (``skipped`` says why when it cannot run)."""
     if not CHROMIUM.exists():
@@ -160,7 +213,6 @@ def run_browser(
     except ImportError:
         return {"skipped": "Python Playwright is not installed: not measured"}
     from app.bootstrap import build_services
-    from app.config import ServeConfig
     from app.server import AppServer
 
     ref = None if reference_page is None else Path(reference_page)
@@ -204,6 +256,17 @@ def run_browser(
                     out.setdefault(name, {})[key] = _one_run(
                         browser, base, path, start, frames, viewer, state
                     )
+                if play:
+                    # playing computes ahead as `flowviz serve` does (the clicks above ran
+                    # without it, so that they found nothing ready)
+                    state.config = dataclasses.replace(state.config, prefetch_ahead=PREFETCH)
+                    start = n_frames // 2
+                    for fps in (5.0, 10.0):
+                        print(f"bench app (browser): playing at {fps:g} fps", file=sys.stderr)
+                        out.setdefault("playback", {})[f"fps_{fps:g}"] = _play_run(
+                            browser, base, start, fps, state
+                        )
+                        start += int(PLAY_S * fps) + 20  # again from frames not computed
             finally:
                 browser.close()
     finally:

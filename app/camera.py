@@ -40,6 +40,7 @@ from typing import Literal
 
 import numpy as np
 
+from app.analysis_queue import AnalysisQueue
 from app.cache import LruCache
 from app.config import CacheLimits
 from app.results import Renderings, result_nbytes
@@ -110,6 +111,10 @@ class CameraStore:
         self._lock = threading.Lock()
         self._cache: LruCache[CameraEntry] = LruCache(limits, CameraEntry.nbytes)
         self._has_camera: dict[str, bool] = {}
+        # the camera pairs' flows and the twin's images are made on one worker at a lower
+        # OS priority (app.analysis_queue): while playing, the grid network of the next
+        # frames keeps the cores, and no request holds the compute gate for a camera flow
+        self._worker = AnalysisQueue(capacity=1, name="camera")
 
     @property
     def state(self) -> AppState:
@@ -189,7 +194,7 @@ class CameraStore:
         flow no epipolar geometry fits)."""
         with entry.lock:
             if entry.arrays is None:
-                entry.arrays = self._compute(entry.key)
+                entry.arrays = self._worker.call(lambda: self._compute(entry.key))
                 new = True
             else:
                 new = False
@@ -215,9 +220,8 @@ class CameraStore:
         net = self._state.camera_network
         if net is None:
             raise FlowvizError(NO_CAMERA_NETWORK)
-        with self._state.compute_gate:
-            flow = camera_pair_flow("model", image_1, image_2, None, pair=pair, network=net)
-            learned = learned_static_mask(net, image_1, image_2, flow)
+        flow = camera_pair_flow("model", image_1, image_2, None, pair=pair, network=net)
+        learned = learned_static_mask(net, image_1, image_2, flow)
         ref = learned.geometric.reference
         return CameraPairArrays(
             flow.flow, flow.weights, ref, learned.static, "model", learned.reference
@@ -241,7 +245,8 @@ class CameraStore:
 
     def _render(self, entry: CameraEntry, view: str) -> np.ndarray:
         if view == "image":
-            image = self._state.frame(entry.key.seq, entry.key.index).image_2
+            frame = self._state.frame(entry.key.seq, entry.key.index)
+            image = self._worker.call(lambda: frame.image_2)  # the twin renders it once
             if image is None:
                 raise NoCamera(f"frame {entry.key.index} of {entry.key.seq!r} has no camera image")
             return np.array(image, dtype=np.uint8, copy=True)  # memo makes it read-only
@@ -255,3 +260,7 @@ class CameraStore:
     def clear(self) -> None:
         with self._lock:
             self._cache.clear()
+
+    def close(self) -> None:
+        """Stop the worker (after the computation it runs)."""
+        self._worker.close()

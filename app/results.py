@@ -121,15 +121,26 @@ class PairEntry(Renderings):
             return hit
 
     def result(self) -> PairResult:
-        """The full result (computed on the first call, in the caller's thread)."""
+        """The full result (computed on the first call by ``analyse``; a second caller
+        waits for the first)."""
+        got = self.result_unless_busy(wait=True)
+        assert got is not None
+        return got
+
+    def result_unless_busy(self, *, wait: bool = False) -> PairResult | None:
+        """:meth:`result`, or None without waiting where another thread is computing it."""
         if self._result is None:
-            with self._analysis_lock:
+            if not self._analysis_lock.acquire(blocking=wait):
+                return None
+            try:
                 if self._result is None:
                     r = self.analyse(self.flow)
                     self._result = r
                     # the frames and the network's tensors are not needed any more
                     self.flow = AnalysedFlow(r.grid_1, r.grid_2, r.flow_fw)
                     self._result_nbytes = None
+            finally:
+                self._analysis_lock.release()
         return self._result
 
     def nbytes(self) -> int:

@@ -490,7 +490,8 @@ class LegendOut(BaseModel):
     camera_flow_full_scale_px: float
     views: dict[str, dict] = Field(
         description="per view: kind, caption, legend (its colour bar PNG), unit, min, max, "
-        "ticks (pos 0..1, value), masks' zero / one meaning, note"
+        "ticks (pos 0..1, value), masks' zero / one meaning, note, analysis (whether it "
+        "waits for the pair's analysis)"
     )
     viewer_points: dict[str, dict] = Field(description="the 3D viewer's point colourings")
 

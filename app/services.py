@@ -46,3 +46,4 @@ class Services:
         self.state.close()
         self.player.stop()
         self.prefetcher.stop()
+        self.camera.close()

@@ -28,6 +28,7 @@ from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Literal
 
 import numpy as np
@@ -49,7 +50,7 @@ from flowcore.frame import Frame, Sequence
 from flowcore.grid import GridMap
 from flowcore.losses import LossConfig
 from flowcore.model.runtime import weights_sha256
-from flowcore.pipeline import FlowPipeline
+from flowcore.pipeline import FlowPipeline, PairFlow, PairResult
 from flowcore.viz import encode_png
 
 log = logging.getLogger("flowviz.app")
@@ -236,7 +237,8 @@ class AppState:
 
     @property
     def compute_gate(self) -> threading.Lock:
-        """Held while a network runs (the pipeline, the camera network): one at a time."""
+        """Held while the grid network runs a pair: one at a time (the camera network
+        and the analyses run on their own lower-priority workers instead: app.analysis_queue)."""
         return self._compute_gate
 
     # -- sequences and frames --------------------------------------------------------------
@@ -451,8 +453,13 @@ class AppState:
         self._after_analysis(entry.entry)
         return result
 
-    def _after_analysis(self, entry: PairEntry) -> None:
-        result = entry.result()
+    def _after_analysis(self, entry: PairEntry, *, wait: bool = True) -> bool:
+        """Keep the analysed pair's motion and its new size in the cache (analysing it
+        first). ``wait=False``: False, and nothing done, where another thread is analysing
+        it now (its caller waits for this queue's worker: waiting for it here would never end)."""
+        result = entry.result_unless_busy(wait=wait)
+        if result is None:
+            return False
         with self.lock:
             if self.cache.peek(entry.key) is entry:
                 self.cache.resize(entry.key)
@@ -460,11 +467,15 @@ class AppState:
             if table is None or entry.key.index not in table:
                 self._remember_motion(entry.key.seq, entry.key, result.T_2_from_1)
             self.last_compute_ms = {**self.last_compute_ms, **result.timings_ms}
+        return True
 
     def _analyse_later(self, entry: PairEntry) -> None:
         def job() -> None:
             try:
-                self._after_analysis(entry)
+                if not self._after_analysis(entry, wait=False):
+                    # a client's request is analysing it (on this worker, next): keep its
+                    # motion once that is done
+                    self._analyses.submit(entry.key, job)
             except Exception:  # shown again to whoever asks for the result
                 log.exception("analysis of %s frame %d failed", entry.key.seq, entry.key.index)
 
@@ -543,7 +554,9 @@ class AppState:
             # now it overlaps the image, the analysis and the time before the next click.
             self._grid_ahead(seq, index + 1, pipeline)
             # the analysis comes after the flow is shown (or when a client asks for it first)
-            entry = PairEntry(flow, key, pipeline.analyse)
+            # every analysis runs on the analyses' worker, at its lower priority, whoever
+            # asks (a client waits for it there): one at a time, the played frames' network first
+            entry = PairEntry(flow, key, partial(self._analyse_on_worker, pipeline))
             with self.lock:
                 self.cache.put(key, entry)
                 self._inflight.pop(key, None)
@@ -556,6 +569,9 @@ class AppState:
                 self._inflight.pop(key, None)
             fut.set_exception(exc)
             raise
+
+    def _analyse_on_worker(self, pipeline: FlowPipeline, flow: PairFlow) -> PairResult:
+        return self._analyses.call(lambda: pipeline.analyse(flow))
 
     def _previous_grid(
         self, seq: str, index: int, prev: PairEntry | None, pipeline: FlowPipeline

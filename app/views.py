@@ -131,7 +131,8 @@ def view_info(spec: GridSpec, loss_config: LossConfig) -> dict[str, dict]:
     """Per view name: its kind (flow / mask / layer), the colour bar to show with it
     (``legend``), its unit, value range and ticks, and for masks what 0 and 1 mean;
     ``note`` where the view carries no information under ``loss_config`` (the
-    occlusion mask with occlusion off)."""
+    occlusion mask with occlusion off); ``analysis``: whether it waits for the pair's
+    analysis (the scene flow and the grid layers do not: :func:`render_flow_view`)."""
     full_m = FLOW_FULL_SCALE_CELLS * spec.cell_m
     out: dict[str, dict] = {}
     captions = {
@@ -191,6 +192,8 @@ def view_info(spec: GridSpec, loss_config: LossConfig) -> dict[str, dict]:
             "log": log,
             "ticks": _ticks(vmin, vmax, log),
         }
+    for name, info in out.items():  # what the page may ask for before the pair's analysis
+        info["analysis"] = not (name in FLOW_ONLY_VIEWS or name in LAYER_VIEWS)
     return out
 
 

@@ -17,7 +17,7 @@ const ui = {
   cameraViews: [], cameraFlow: null,  // null: the server's default, camera_flows[0]
   legend: null, viewsToken: null, viewNotes: {}, source: null,
   reference: { seq: null, track: null, note: null }, traj: null, trajView: null,
-  shownLog: {}, playStart: null, lightbox: null, extractSeq: 0, lastExtract: null,
+  shownLog: {}, playStart: null, resultWanted: 0, resultBusy: false, lightbox: null, extractSeq: 0, lastExtract: null,
 };
 
 async function api(method, url, body) {
@@ -70,16 +70,20 @@ function setSrc(img, url, frame) {
 function startLoad(img, url) {
   img.dataset.loading = "1";
   img.dataset.cur = url;
+  img.dataset.curFrame = img.dataset.frame;
   img.src = url;
 }
 
+// A load that ends is shown (the picture it brought stays until the next one loads), then
+// the latest wanted URL loads: while playing faster than an image can be made, the image
+// shows every frame it could get, not none.
 function endLoad(img, ok) {
   img.dataset.loading = "";
-  const want = img.dataset.want;
-  if (want && want !== img.dataset.cur) { startLoad(img, want); return; }
   img.dataset.shown = ok ? img.dataset.cur : "";
   img.dataset.failed = ok ? "" : "1";
   if (ok) onShown(img);
+  const want = img.dataset.want;
+  if (want && want !== img.dataset.cur) startLoad(img, want);
 }
 
 function watchImage(img, onError) {
@@ -103,7 +107,8 @@ function onShown(img) {
   if (ui.lightbox && ui.lightbox === img.id) showLightbox(img.id);
   if (ui.playing) {
     const log = ui.shownLog[img.id] || (ui.shownLog[img.id] = []);
-    if (!log.length || log[log.length - 1].frame !== img.dataset.frame) log.push({ t: performance.now(), frame: img.dataset.frame });
+    const frame = img.dataset.curFrame;  // the frame of the picture that just loaded
+    if (!log.length || log[log.length - 1].frame !== frame) log.push({ t: performance.now(), frame });
   }
 }
 
@@ -230,7 +235,7 @@ async function putCurrent(update) {
     const changed = cur.version !== ui.version;
     if (cur.seq !== ui.seq) await switchSequence(cur.seq);
     setFrameControls(cur);
-    if (changed) await loadFrame();
+    if (changed) loadFrame();
   } catch (e) { showError(e); }
 }
 
@@ -289,7 +294,7 @@ async function applyChanges(d) {
     showJob(d.job);
     $("ft-run").disabled = !["done", "failed", "discarded"].includes(d.job.state);
   }
-  if (reload) await loadFrame();
+  if (reload) loadFrame();
   else if (changed.has("work")) {
     const job = d.work.find((j) => j.kind === "trajectory" && j.seq === ui.seq);
     if (job) { await drawTrajectory(); showTrajectoryJob(job); }
@@ -386,8 +391,16 @@ function loadCameraViews(frame) {
 }
 
 // Frame 0: its grid layers; the pair's views are cleared (no stale picture is left).
-function setGridViews(frame, available) {
+// which = "flow" (the frame's result has not come yet): only the views of the flow and the
+// grid; the views that wait for the pair's analysis keep their picture and load once the
+// result is here ("all"), so that while playing they never hold the browser's few
+// connections to the server for an analysis. "analysis": only those (a result that came
+// for a frame the playing page has left).
+const ANALYSIS_VIEW = (n) => !ui.legend || !ui.legend.views[n] || ui.legend.views[n].analysis !== false;
+function setGridViews(frame, available, which = "all") {
   for (const n of ui.viewNames) {
+    if (frame !== 0 && which === "flow" && ANALYSIS_VIEW(n)) continue;
+    if (frame !== 0 && which === "analysis" && !ANALYSIS_VIEW(n)) continue;
     const img = $(`view-${n}`);
     const fig = img.closest("figure");
     const note = fig.querySelector(".note");
@@ -403,7 +416,10 @@ function setGridViews(frame, available) {
   }
 }
 
-async function loadFrame() {
+// The frame shown: its images at once; its result (numbers, boxes, trajectory, the views'
+// token) by loadResult, which nothing waits for, so that neither the change feed nor the
+// images wait for a pair's analysis (while playing, frames come faster than analyses).
+function loadFrame() {
   const frame = ui.frame;
   loadCameraViews(frame);
   if (frame === 0) {
@@ -418,13 +434,41 @@ async function loadFrame() {
     return;
   }
   $("no-pair").hidden = true;
-  // start every image at once with the views token known so far; the result confirms it
-  setGridViews(frame, ui.lastViews || null);
-  let result;
+  // the views of the flow and the grid at once, with the views token known so far; the
+  // others once the result (the pair's analysis) is here (showResult)
+  setGridViews(frame, ui.lastViews || null, "flow");
+  ui.resultWanted += 1;
+  loadResult();
+}
+
+// One result request at a time, always for the latest frame: a request that comes back
+// for a frame the page has left is dropped and the frame now shown is asked for.
+async function loadResult() {
+  if (ui.resultBusy) return;  // the request in flight asks again when it ends
+  ui.resultBusy = true;
   try {
-    result = await api("GET", `/api/sequences/${ui.seq}/frames/${frame}/result`);
-  } catch (e) { showError(e); return; }
-  if (frame !== ui.frame) return; // moved on meanwhile
+    let asked = -1;
+    while (asked !== ui.resultWanted) {
+      asked = ui.resultWanted;
+      const frame = ui.frame, seq = ui.seq;
+      if (frame === 0) return;
+      let result;
+      try {
+        result = await api("GET", `/api/sequences/${seq}/frames/${frame}/result`);
+      } catch (e) {
+        if (asked === ui.resultWanted) { showError(e); return; }
+        continue;  // moved on meanwhile: ask for the frame shown now
+      }
+      if (seq !== ui.seq) continue;
+      if (frame === ui.frame) showResult(frame, result, "all");
+      // playing: the frames move on faster than a pair is analysed; the pair that came
+      // is shown (its numbers name it) and the frame shown now is asked for next
+      else if (ui.playing) showResult(frame, result, "analysis");
+    }
+  } finally { ui.resultBusy = false; }
+}
+
+function showResult(frame, result, which) {
   ui.modelVersion = result.model_version;
   ui.lastViews = result.views;
   const notes = JSON.stringify(result.view_notes || {});
@@ -432,7 +476,7 @@ async function loadFrame() {
     ui.viewsToken = result.views_token;
     ui.viewNotes = result.view_notes || {};
   }
-  setGridViews(frame, result.views);  // only images whose URL changed reload
+  setGridViews(frame, result.views, which);  // only images whose URL changed reload
   $("pair-label").textContent = `pair (${result.pair[0]}, ${result.pair[1]})`;
   renderNumbers(result);
   loadBoxes(frame);
@@ -866,7 +910,7 @@ async function main() {
   const ft = await api("GET", "/api/finetune/settings");
   $("ft-steps").value = ft.steps; $("ft-lr").value = ft.lr; $("ft-sigma").value = ft.sigma_cells;
   await Promise.all([buildWeights(), refreshModel()]);
-  await loadFrame();
+  loadFrame();
 
   $("frame").addEventListener("input", () => requestFrame(parseInt($("frame").value, 10)));
   $("prev").addEventListener("click", () => putCurrent({ step: -1 }));

@@ -77,6 +77,59 @@ def test_close_drops_what_waits_and_refuses_more():
     assert q.submit("y", lambda: ran.append("y")) is False
 
 
+def test_a_call_runs_on_the_worker_before_the_background_and_hands_back_its_value():
+    q, release, ran = _blocked_queue(capacity=4)
+    q.submit("background", lambda: ran.append("background"))
+    worker = []
+
+    def asked():
+        worker.append(threading.current_thread().name)
+        ran.append("asked")
+        return 42
+
+    got = []
+    caller = threading.Thread(target=lambda: got.append(q.call(asked)))
+    caller.start()
+    time.sleep(0.1)
+    assert got == []  # it waits for the worker, busy with the first job
+    release.set()
+    caller.join(10)
+    assert got == [42] and worker == ["flowviz-analysis"]
+    assert q.idle(10) and ran == ["asked", "background"]
+
+    def bad():
+        raise KeyError("nope")
+
+    with pytest.raises(KeyError, match="nope"):
+        q.call(bad)
+    # on the worker itself a call runs at once (a job that asks does not wait for itself)
+    nested = []
+    q.submit("outer", lambda: nested.append(q.call(lambda: "inner")))
+    assert q.idle(10) and nested == ["inner"]
+    q.close()
+    assert q.call(lambda: "inline") == "inline"  # closed: in the caller's thread
+
+
+def test_a_request_and_the_background_job_of_one_pair_do_not_wait_for_each_other(state):
+    """A client asks for a pair's analysis while its background job is queued behind a slow
+    one: the client's analysis runs on the worker, the background job keeps the motion
+    after it, and both end."""
+    q, release, _ = _blocked_queue(capacity=4)
+    state._analyses.close()
+    state._analyses = q
+    entry = state.pair("09", 2)  # its background job waits behind the blocked one
+    got = []
+    caller = threading.Thread(target=lambda: got.append(state.analysed(entry)))
+    caller.start()
+    time.sleep(0.2)
+    release.set()
+    caller.join(60)
+    assert got and got[0].losses
+    assert q.idle(60)
+    assert 2 in state._motions[state._table_key("09")]
+    q.close()
+
+
 def test_bad_capacity_is_refused():
     with pytest.raises(ValueError, match="capacity"):
         AnalysisQueue(capacity=0)
