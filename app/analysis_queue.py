@@ -85,8 +85,9 @@ class AnalysisQueue:
         value (or its exception). Run in the caller's thread where that is the worker
         itself or the queue is closed. So every analysis runs on one thread, at the lower
         priority: the network of the frames being played keeps the cores."""
-        if threading.current_thread() is self._thread:
-            return fn()
+        thread = self._thread
+        if thread is threading.current_thread() or (thread is not None and not thread.is_alive()):
+            return fn()  # on the worker itself, or a worker that is gone: nothing would run it
         done = threading.Event()
         out: list = []
 
@@ -160,7 +161,7 @@ class AnalysisQueue:
                 self._running = key
             try:
                 job()
-            except Exception:
+            except BaseException:  # the worker goes on: callers wait for it
                 log.exception("background %s of %r failed", self._name, key)
             finally:
                 with self._cv:
