@@ -105,6 +105,9 @@ function allShown(frame) {
 
 function onShown(img) {
   if (ui.lightbox && ui.lightbox === img.id) showLightbox(img.id);
+  if (img.id === `camera-${CAMERA_LEAD}` && img.dataset.cur && img.dataset.cur.includes(`flow=${ui.cameraFlow}`)) {
+    loadCameraFollowers(parseInt(img.dataset.curFrame, 10));
+  }
   if (ui.playing) {
     const log = ui.shownLog[img.id] || (ui.shownLog[img.id] = []);
     const frame = img.dataset.curFrame;  // the frame of the picture that just loaded
@@ -365,12 +368,30 @@ function buildCameraViews(detail) {
     `<figcaption>${cameraCaption(n)}</figcaption>${colourBarHtml(cameraInfo(n))}</figure>`).join("");
   for (const n of ui.cameraViews) {
     const img = $(`camera-${n}`);
-    watchImage(img, () => { img.closest("figure").querySelector("figcaption").textContent = `${cameraCaption(n)}: not available`; });
+    watchImage(img, () => {
+      img.closest("figure").querySelector("figcaption").textContent = `${cameraCaption(n)}: not available`;
+      if (n === CAMERA_LEAD) loadCameraFollowers(parseInt(img.dataset.curFrame, 10));  // they say why too
+    });
     img.parentElement.addEventListener("click", () => openLightbox(img.id));
   }
   const ex = $("ex-modality");
   ex.innerHTML = `<option value="grid">grid</option>${ui.cameraViews.length ? '<option value="camera">camera</option>' : ""}`;
   setExtractFlows();
+}
+
+// The camera views of the pair (flow, masks) come from one computation: the optical flow
+// loads first and the masks once it has come for that frame (loadCameraFollowers), so a
+// frame's camera views hold two of the browser's six connections to the server, not four.
+const CAMERA_LEAD = "optical_flow";
+const CAMERA_FOLLOWS = (n) => n !== "image" && n !== CAMERA_LEAD && ui.cameraViews.includes(CAMERA_LEAD);
+
+function cameraUrl(n, frame) {
+  return `/api/sequences/${ui.seq}/frames/${frame}/camera/${n}.png?flow=${ui.cameraFlow}`;
+}
+
+function loadCameraFollowers(frame) {
+  if (frame === 0) return;
+  for (const n of ui.cameraViews) if (CAMERA_FOLLOWS(n)) setSrc($(`camera-${n}`), cameraUrl(n, frame), frame);
 }
 
 function loadCameraViews(frame) {
@@ -386,7 +407,8 @@ function loadCameraViews(frame) {
       continue;
     }
     note.hidden = true;
-    setSrc(img, `/api/sequences/${ui.seq}/frames/${frame}/camera/${n}.png?flow=${ui.cameraFlow}`, frame);
+    if (CAMERA_FOLLOWS(n)) continue;  // after the optical flow of this frame
+    setSrc(img, cameraUrl(n, frame), frame);
   }
 }
 

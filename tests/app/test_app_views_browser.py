@@ -252,6 +252,44 @@ def test_frame_0_clears_the_pair_views(page, live):
     assert "/frames/20/" in page.get_attribute("#view-scene_flow", "src")
 
 
+def test_playing_the_flow_views_follow_while_every_analysis_is_held(page, live, monkeypatch):
+    """The page never waits for a pair's analysis to show the next frame's flow: with every
+    analysis held, the scene flow and the grid layers still move on with the frames while
+    playing (the change feed used to wait for each frame's result, the analysis views now
+    load after it); released, the page catches up with every view."""
+    import threading
+
+    from flowcore.pipeline import FlowPipeline
+
+    release = threading.Event()
+    analyse = FlowPipeline.analyse
+
+    def held(self, flow):
+        assert release.wait(T / 1000), "the test never released the analyses"
+        return analyse(self, flow)
+
+    monkeypatch.setattr(FlowPipeline, "analyse", held)
+    try:
+        live.state.set_current(frame=300, playing=False, fps=4.0)
+        page.wait_for_function("window.flowviz.ui.frame === 300", timeout=T)
+        page.click("#play")
+        page.wait_for_function(
+            """() => { const log = window.flowviz.ui.shownLog['view-scene_flow'] || [];
+                return new Set(log.map((x) => x.frame)).size >= 4; }""",
+            timeout=T,
+        )
+        shown = page.evaluate(
+            "(window.flowviz.ui.shownLog['view-count'] || []).map((x) => Number(x.frame))"
+        )
+        assert len(set(shown)) >= 2 and min(shown) >= 300  # the layers follow too
+        page.click("#play")
+        page.wait_for_function("document.getElementById('play').textContent === 'Play'", timeout=T)
+    finally:
+        release.set()
+    wait_shown(page)  # every view, the analysed ones too, shows the frame it stopped on
+    assert not page.errors
+
+
 def test_playing_shows_the_fps_reached(page, live):
     page.fill("#fps", "2")
     page.dispatch_event("#fps", "change")
