@@ -10,7 +10,10 @@ after 8 s of playback, which kept the CPU busy long after Pause). So:
 - at most ``capacity`` wait; the oldest beyond that is dropped (:attr:`dropped`): its
   analysis is made when a client asks for it (the pair's result, the trajectory job);
 - the worker thread runs at a lower OS priority (``nice``, Linux), so the network of the
-  next frames and the requests of the page get the cores first.
+  next frames and the requests of the page get the cores first;
+- while the state plays (``throttled``), the worker rests after each job so that its jobs
+  take at most :data:`THROTTLED_DUTY` of the time: a lower priority does not keep it from
+  holding Python's interpreter lock, which the played frames' threads need too.
 
 One worker thread, started on the first submission. Plain threading: no web imports.
 """
@@ -20,6 +23,7 @@ from __future__ import annotations
 import logging
 import os
 import threading
+import time
 from collections import OrderedDict, deque
 from collections.abc import Callable, Hashable
 from typing import TypeVar
@@ -27,6 +31,9 @@ from typing import TypeVar
 log = logging.getLogger("flowviz.app")
 
 T = TypeVar("T")
+
+# the share of the time the worker's jobs may take while throttled (playing)
+THROTTLED_DUTY = 0.3
 
 # how much lower than the server's threads the worker runs (Linux nice increment)
 ANALYSIS_NICE = 10
@@ -50,10 +57,25 @@ class AnalysisQueue:
     waiting. A job submitted again under the same key while it waits moves to the front;
     a job's exception is logged by the caller's job itself (this logs and goes on)."""
 
-    def __init__(self, *, capacity: int = 16, nice: int = ANALYSIS_NICE, name: str = "analysis"):
+    def __init__(
+        self,
+        *,
+        capacity: int = 16,
+        nice: int = ANALYSIS_NICE,
+        name: str = "analysis",
+        throttled: Callable[[], bool] | None = None,
+        duty: float = THROTTLED_DUTY,
+    ):
+        """``throttled()`` true (the state is playing): after each job the worker rests
+        until its jobs have taken at most ``duty`` of the time (the OS priority does not
+        stop it holding Python's interpreter lock, which the played frames' threads need)."""
         if capacity < 1:
             raise ValueError(f"capacity must be at least 1, got {capacity}")
+        if not 0.0 < duty <= 1.0:
+            raise ValueError(f"duty must be in (0, 1], got {duty}")
         self.capacity = capacity
+        self._throttled = throttled
+        self._duty = duty
         self._nice = nice
         self._name = name
         self._cv = threading.Condition()
@@ -159,6 +181,7 @@ class AnalysisQueue:
                 else:
                     key, job = self._pending.popitem(last=True)  # the newest
                 self._running = key
+            t0 = time.monotonic()
             try:
                 job()
             except BaseException:  # the worker goes on: callers wait for it
@@ -168,3 +191,16 @@ class AnalysisQueue:
                     self._running = None
                     self.done += 1
                     self._cv.notify_all()
+            self._rest(time.monotonic() - t0)
+
+    def _rest(self, took_s: float) -> None:
+        """While throttled, wait ``took_s * (1 / duty - 1)`` (less if it stops, or closes)."""
+        if self._throttled is None or self._duty >= 1.0:
+            return
+        until = time.monotonic() + took_s * (1.0 / self._duty - 1.0)
+        while not self._closed and self._throttled():
+            left = until - time.monotonic()
+            if left <= 0:
+                return
+            with self._cv:
+                self._cv.wait(min(left, 0.05))

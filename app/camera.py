@@ -114,7 +114,9 @@ class CameraStore:
         # the camera pairs' flows and the twin's images are made on one worker at a lower
         # OS priority (app.analysis_queue): while playing, the grid network of the next
         # frames keeps the cores, and no request holds the compute gate for a camera flow
-        self._worker = AnalysisQueue(capacity=1, name="camera")
+        self._worker = AnalysisQueue(
+            capacity=1, name="camera", throttled=lambda: state.current.playing
+        )
 
     @property
     def state(self) -> AppState:

@@ -174,7 +174,10 @@ class AppState:
         self._inflight: dict[ResultKey, Future] = {}
         # after a pair's flow: its analysis (losses, masks, fit) in the background, and the
         # next scan loaded and gridded while the network runs (one thread each)
-        self._analyses = AnalysisQueue(capacity=ANALYSIS_QUEUE_ENTRIES)  # newest first
+        # newest first; while playing it rests between analyses (app.analysis_queue)
+        self._analyses = AnalysisQueue(
+            capacity=ANALYSIS_QUEUE_ENTRIES, throttled=lambda: self._current.playing
+        )
         self._grid_pool = ThreadPoolExecutor(1, thread_name_prefix="flowviz-grid")
         self._grids: OrderedDict[tuple[str, int], Future] = OrderedDict()
         self._frames: OrderedDict[tuple[str, int], Frame] = OrderedDict()

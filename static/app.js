@@ -94,7 +94,15 @@ function watchImage(img, onError) {
 // The images the current frame shows (those not hidden and not cleared).
 function frameImages() {
   return [...document.querySelectorAll("#views img[data-want], #camera-views img[data-want]")]
-    .filter((img) => img.dataset.want && !img.closest("[hidden]"));
+    .filter((img) => img.dataset.want && !img.closest("[hidden]") && !img.closest(".paused"));
+}
+
+// While playing, the views made by a pair's analysis or by the camera pipeline (hundreds of
+// ms of a core each) pause with their last picture, so that the flow, the grid layers and
+// the camera image keep up with the frames; on Pause they load for the frame shown.
+function markPaused(fig, paused) {
+  fig.classList.toggle("paused", paused);
+  fig.title = paused ? "paused while playing: shown again for the frame you stop on" : "";
 }
 
 function allShown(frame) {
@@ -390,7 +398,7 @@ function cameraUrl(n, frame) {
 }
 
 function loadCameraFollowers(frame) {
-  if (frame === 0) return;
+  if (frame === 0 || ui.playing) return;
   for (const n of ui.cameraViews) if (CAMERA_FOLLOWS(n)) setSrc($(`camera-${n}`), cameraUrl(n, frame), frame);
 }
 
@@ -399,6 +407,7 @@ function loadCameraViews(frame) {
     const img = $(`camera-${n}`);
     const fig = img.closest("figure");
     const note = fig.querySelector(".note");
+    markPaused(fig, ui.playing && frame !== 0 && n !== "image");
     fig.querySelector("figcaption").textContent = cameraCaption(n);
     if (frame === 0) {
       setSrc(img, null, frame);
@@ -407,6 +416,7 @@ function loadCameraViews(frame) {
       continue;
     }
     note.hidden = true;
+    if (ui.playing && n !== "image") continue;
     if (CAMERA_FOLLOWS(n)) continue;  // after the optical flow of this frame
     setSrc(img, cameraUrl(n, frame), frame);
   }
@@ -415,14 +425,13 @@ function loadCameraViews(frame) {
 // Frame 0: its grid layers; the pair's views are cleared (no stale picture is left).
 // which = "flow" (the frame's result has not come yet): only the views of the flow and the
 // grid; the views that wait for the pair's analysis keep their picture and load once the
-// result is here ("all"), so that while playing they never hold the browser's few
-// connections to the server for an analysis. "analysis": only those (a result that came
-// for a frame the playing page has left).
+// result is here ("all"), so that they never hold the browser's few connections to the
+// server while an analysis runs.
 const ANALYSIS_VIEW = (n) => !ui.legend || !ui.legend.views[n] || ui.legend.views[n].analysis !== false;
 function setGridViews(frame, available, which = "all") {
   for (const n of ui.viewNames) {
+    markPaused($(`view-${n}`).closest("figure"), ui.playing && frame !== 0 && ANALYSIS_VIEW(n));
     if (frame !== 0 && which === "flow" && ANALYSIS_VIEW(n)) continue;
-    if (frame !== 0 && which === "analysis" && !ANALYSIS_VIEW(n)) continue;
     const img = $(`view-${n}`);
     const fig = img.closest("figure");
     const note = fig.querySelector(".note");
@@ -459,6 +468,7 @@ function loadFrame() {
   // the views of the flow and the grid at once, with the views token known so far; the
   // others once the result (the pair's analysis) is here (showResult)
   setGridViews(frame, ui.lastViews || null, "flow");
+  if (ui.playing) return;  // the numbers and the analysed views wait for Pause
   ui.resultWanted += 1;
   loadResult();
 }
@@ -481,16 +491,12 @@ async function loadResult() {
         if (asked === ui.resultWanted) { showError(e); return; }
         continue;  // moved on meanwhile: ask for the frame shown now
       }
-      if (seq !== ui.seq) continue;
-      if (frame === ui.frame) showResult(frame, result, "all");
-      // playing: the frames move on faster than a pair is analysed; the pair that came
-      // is shown (its numbers name it) and the frame shown now is asked for next
-      else if (ui.playing) showResult(frame, result, "analysis");
+      if (seq === ui.seq && frame === ui.frame && !ui.playing) showResult(frame, result);
     }
   } finally { ui.resultBusy = false; }
 }
 
-function showResult(frame, result, which) {
+function showResult(frame, result) {
   ui.modelVersion = result.model_version;
   ui.lastViews = result.views;
   const notes = JSON.stringify(result.view_notes || {});
@@ -498,7 +504,7 @@ function showResult(frame, result, which) {
     ui.viewsToken = result.views_token;
     ui.viewNotes = result.view_notes || {};
   }
-  setGridViews(frame, result.views, which);  // only images whose URL changed reload
+  setGridViews(frame, result.views);  // only images whose URL changed reload
   $("pair-label").textContent = `pair (${result.pair[0]}, ${result.pair[1]})`;
   renderNumbers(result);
   loadBoxes(frame);

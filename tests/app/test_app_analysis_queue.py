@@ -130,9 +130,29 @@ def test_a_request_and_the_background_job_of_one_pair_do_not_wait_for_each_other
     q.close()
 
 
-def test_bad_capacity_is_refused():
+def test_while_throttled_the_worker_rests_after_each_job_and_goes_on_when_it_stops():
+    """Playing: after a job the worker rests (here 99x the job's time, at duty 0.01); the
+    next job waits for that rest, and runs as soon as playing stops."""
+    playing = [True]
+    q = AnalysisQueue(capacity=4, nice=0, throttled=lambda: playing[0], duty=0.01)
+    ran = []
+    q.submit("a", lambda: (time.sleep(0.05), ran.append("a")))
+    deadline = time.monotonic() + 10
+    while not ran and time.monotonic() < deadline:
+        time.sleep(0.01)
+    q.submit("b", lambda: ran.append("b"))
+    time.sleep(0.5)  # well inside the rest of about 5 s
+    assert ran == ["a"]
+    playing[0] = False
+    assert q.idle(10) and ran == ["a", "b"]
+    q.close()
+
+
+def test_bad_capacity_or_duty_is_refused():
     with pytest.raises(ValueError, match="capacity"):
         AnalysisQueue(capacity=0)
+    with pytest.raises(ValueError, match="duty"):
+        AnalysisQueue(duty=0.0)
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread nice is Linux's")
