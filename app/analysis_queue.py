@@ -15,7 +15,10 @@ after 8 s of playback, which kept the CPU busy long after Pause). So:
   take at most :data:`THROTTLED_DUTY` of the time: a lower priority does not keep it from
   holding Python's interpreter lock, which the played frames' threads need too.
 
-One worker thread, started on the first submission. Plain threading: no web imports.
+One worker thread, started on the first submission. :meth:`AnalysisQueue.call` runs a
+job a caller waits for on the same worker, before the background ones: the state sends
+every analysis there, and the camera store (``app.camera``) has a queue of its own for
+the camera flows and the twin's camera images. Plain threading: no web imports.
 """
 
 from __future__ import annotations

@@ -172,9 +172,9 @@ class AppState:
         self._settings = FinetuneSettings()
         self.cache: LruCache[PairEntry] = LruCache(config.cache, PairEntry.nbytes)
         self._inflight: dict[ResultKey, Future] = {}
-        # after a pair's flow: its analysis (losses, masks, fit) in the background, and the
-        # next scan loaded and gridded while the network runs (one thread each)
-        # newest first; while playing it rests between analyses (app.analysis_queue)
+        # after a pair's flow: its analysis (losses, masks, fit) on one lower-priority
+        # worker, newest first, resting between analyses while playing
+        # (app.analysis_queue), and the next scan loaded and gridded (one thread)
         self._analyses = AnalysisQueue(
             capacity=ANALYSIS_QUEUE_ENTRIES, throttled=lambda: self._current.playing
         )

@@ -75,7 +75,7 @@ class LazyBoxes(Boxes):
     :meth:`Boxes.select` gets the made boxes; a pickled copy is a plain :class:`Boxes`.
     """
 
-    def __init__(self, make: Callable[[], Boxes]):  # noqa: D107 (no dataclass __init__)
+    def __init__(self, make: Callable[[], Boxes]):  # not the dataclass's: nothing made yet
         object.__setattr__(self, "_make", make)
         object.__setattr__(self, "_made", None)
         object.__setattr__(self, "_lock", threading.Lock())
