@@ -9,7 +9,7 @@ from __future__ import annotations
 import threading
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -66,22 +66,18 @@ class Boxes:
         )
 
 
-class LazyBoxes(Boxes):
-    """Boxes made by ``make()`` when first read (once, whichever thread reads first).
+class _MadeWhenRead:
+    """The value ``make()`` gives, made when one of its fields is first read (once,
+    whichever thread reads first), standing in for it: a subclass of its dataclass whose
+    fields read through (:func:`_read_through`). A pickled copy is the plain value."""
 
-    The twin computes its agents' boxes from their tracks, some milliseconds a frame that
-    nothing before the first image needs (the grid, the network and the flow image read
-    only the scan): its frames carry these. Everything that reads a field, ``len`` or
-    :meth:`Boxes.select` gets the made boxes; a pickled copy is a plain :class:`Boxes`.
-    """
-
-    def __init__(self, make: Callable[[], Boxes]):  # not the dataclass's: nothing made yet
+    def __init__(self, make: Callable[[], object]):  # not the dataclass's: nothing made yet
         object.__setattr__(self, "_make", make)
         object.__setattr__(self, "_made", None)
         object.__setattr__(self, "_lock", threading.Lock())
 
-    def made(self) -> Boxes:
-        """The boxes, made now if not yet."""
+    def made(self):
+        """The value, made now if not yet."""
         with self._lock:
             if self._made is None:
                 object.__setattr__(self, "_made", self._make())
@@ -92,18 +88,28 @@ class LazyBoxes(Boxes):
     def is_made(self) -> bool:
         return self._made is not None
 
-    centre_lidar = property(lambda self: self.made().centre_lidar)  # type: ignore[assignment]
-    size_lwh = property(lambda self: self.made().size_lwh)  # type: ignore[assignment]
-    yaw_rad = property(lambda self: self.made().yaw_rad)  # type: ignore[assignment]
-    track_id = property(lambda self: self.made().track_id)  # type: ignore[assignment]
-    cls = property(lambda self: self.made().cls)  # type: ignore[assignment]
-
     def __repr__(self) -> str:
-        return repr(self.made()).replace("Boxes(", "LazyBoxes(", 1)
+        made = self.made()
+        return f"{type(self).__name__}{repr(made)[len(type(made).__name__) :]}"
 
     def __reduce__(self):
-        b = self.made()
-        return (Boxes, (b.centre_lidar, b.size_lwh, b.yaw_rad, b.track_id, b.cls))
+        made = self.made()
+        return (type(made), tuple(getattr(made, f.name) for f in fields(made)))
+
+
+def _read_through(cls: type) -> type:
+    """Give ``cls`` (a :class:`_MadeWhenRead` subclass of a dataclass) one property per field
+    of the dataclass, reading the made value's."""
+    for f in fields(cls):
+        setattr(cls, f.name, property(lambda self, name=f.name: getattr(self.made(), name)))
+    return cls
+
+
+@_read_through
+class LazyBoxes(_MadeWhenRead, Boxes):
+    """:class:`Boxes` made by ``make()`` when first read. The twin computes its agents' boxes
+    from their tracks, some milliseconds a frame that nothing before the first image needs
+    (the grid, the network and the flow image read only the scan)."""
 
 
 @dataclass(frozen=True)
@@ -122,6 +128,13 @@ class FrameGT:
     instance_id: np.ndarray
     velocity_world: np.ndarray
     points_next_lidar: np.ndarray
+
+
+@_read_through
+class LazyFrameGT(_MadeWhenRead, FrameGT):
+    """:class:`FrameGT` made by ``make()`` when first read: the twin reads its cached ground
+    truth (about twice the scan's bytes) only when a metric asks for it, not for the first
+    image."""
 
 
 # eq=False: fields are arrays, whose == is elementwise

@@ -245,22 +245,49 @@ class FrameWriter:
 
 def read_frame(layout: TwinLayout, i: int) -> tuple[np.ndarray, FrameGT] | None:
     """The frame's scan and ground truth, or None when they are absent, stale or damaged."""
+    points = read_scan(layout, i)
+    gt = None if points is None else read_truth(layout, i, len(points))
+    return None if gt is None else (points, gt)
+
+
+def _marker(layout: TwinLayout, i: int) -> dict | None:
     try:
         marker = json.loads(layout.marker(i).read_bytes())
-        if marker.get("version") != GENERATOR_VERSION:
-            return None
+    except (OSError, ValueError):
+        return None
+    return (
+        marker if isinstance(marker, dict) and marker.get("version") == GENERATOR_VERSION else None
+    )
+
+
+def read_scan(layout: TwinLayout, i: int) -> np.ndarray | None:
+    """(N, 4) float32 the frame's scan, or None when it is absent, stale or damaged (its
+    ground truth is checked by :func:`read_truth`, when it is read)."""
+    marker = _marker(layout, i)
+    try:
         scan = layout.velodyne(i).read_bytes()
+        if marker is None or _stamp(scan) != marker["files"]["velodyne"]:
+            return None
+    except (OSError, KeyError, TypeError):
+        return None
+    if len(scan) % 16:
+        return None
+    return np.frombuffer(scan, dtype="<f4").reshape(-1, 4).astype(np.float32)
+
+
+def read_truth(layout: TwinLayout, i: int, n_points: int) -> FrameGT | None:
+    """The frame's ground truth for its ``n_points`` points, or None when it is absent,
+    stale, damaged or not of that scan."""
+    marker = _marker(layout, i)
+    try:
         truth = layout.gt(i).read_bytes()
-        if _stamp(scan) != marker["files"]["velodyne"] or _stamp(truth) != marker["files"]["gt"]:
+        if marker is None or _stamp(truth) != marker["files"]["gt"]:
             return None
         with np.load(io.BytesIO(truth), allow_pickle=False) as z:
             gt = FrameGT(**{k: z[k] for k in _GT_KEYS})
     except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile):
         return None
-    points = np.frombuffer(scan, dtype="<f4").reshape(-1, 4).astype(np.float32)
-    if len(points) != len(gt.instance_id):
-        return None
-    return points, gt
+    return gt if len(gt.instance_id) == n_points else None
 
 
 def _stamp(data: bytes) -> dict[str, int]:

@@ -26,7 +26,7 @@ import numpy as np
 
 from flowcore.conventions import FRAME_DT_S, invert_se3
 from flowcore.errors import FlowvizError
-from flowcore.frame import Boxes, CameraGT, Frame, LazyBoxes, Sequence
+from flowcore.frame import Boxes, CameraGT, Frame, FrameGT, LazyBoxes, LazyFrameGT, Sequence
 from flowcore.kitti.calib import write_odometry_calib
 from flowcore.kitti.labels import write_tracking_labels
 from flowcore.kitti.poses import write_poses
@@ -39,8 +39,9 @@ from flowcore.sim.cache import (
     clear_camera_frames,
     clear_frames,
     read_camera_frame,
-    read_frame,
     read_manifest,
+    read_scan,
+    read_truth,
     write_camera_frame,
     write_frame,
     write_manifest,
@@ -165,12 +166,14 @@ class TwinSequence(Sequence):
 
     def frame(self, index: int) -> Frame:
         i = self._check_index(index)
+        gt: FrameGT | None = None
         with self._lock(i):
-            got = read_frame(self.layout, i)
-            if got is None:
-                got = self.scenario.render(i)
-                write_frame(self.layout, i, *got)
-        points, gt = got
+            points = read_scan(self.layout, i)
+            if points is None:
+                points, gt = self.scenario.render(i)
+                write_frame(self.layout, i, points, gt)
+        if gt is None:  # read from the cache when a metric first asks for it
+            gt = LazyFrameGT(partial(self._truth, i, len(points)))
         return Frame(
             index=i,
             points_lidar=points,
@@ -182,6 +185,22 @@ class TwinSequence(Sequence):
             gt=gt,
             image_source=partial(self.image, i),
         )
+
+    def _truth(self, i: int, n_points: int) -> FrameGT:
+        """Frame ``i``'s cached ground truth of its ``n_points`` points; rendered and
+        written again where it is damaged or stale (the render is deterministic: the scan
+        already read is the same)."""
+        with self._lock(i):
+            gt = read_truth(self.layout, i, n_points)
+            if gt is None:
+                points, gt = self.scenario.render(i)
+                write_frame(self.layout, i, points, gt)
+                if len(points) != n_points:
+                    raise RuntimeError(
+                        f"twin {self.name} frame {i}: the render gave {len(points)} points, "
+                        f"the cached scan {n_points}"
+                    )
+        return gt
 
     def camera_frame(self, index: int) -> tuple[np.ndarray, CameraGT]:
         """(H, W, 3) uint8 RGB ``image_2`` of frame ``index`` and its per-pixel ground truth,

@@ -89,10 +89,37 @@ def test_half_written_frame_is_regenerated(twin, damage):
         lay.marker(7).write_text(json.dumps(m))
     assert cache.read_frame(lay, 7) is None
     again = seq.frame(7)
+    # a damaged ground truth is found when it is read (the scan alone is read at once)
+    assert calls == ([7] if damage == "truncate_npz" else [7, 7])
+    assert len(again.gt.instance_id) == len(again.points_lidar)
     assert calls == [7, 7]
     assert again.points_lidar.tobytes() == good
     assert lay.velodyne(7).read_bytes() == good
     assert cache.read_frame(lay, 7) is not None
+
+
+def test_the_ground_truth_is_read_when_first_asked_for(twin, monkeypatch):
+    """A cached frame reads its scan at once and its ground truth (twice the scan's bytes)
+    only when a field of it is read, once, with the values the render wrote."""
+    from flowcore.frame import LazyFrameGT
+
+    seq, calls = twin
+    made = seq.frame(5)  # rendered: its ground truth is in memory already
+    assert not isinstance(made.gt, LazyFrameGT)
+    read = []
+    real = cache.read_truth
+
+    def counting(layout, i, n):
+        read.append(i)
+        return real(layout, i, n)
+
+    monkeypatch.setattr("flowcore.sim.twin.read_truth", counting)
+    f = seq.frame(5)
+    assert isinstance(f.gt, LazyFrameGT) and not f.gt.is_made and read == []
+    np.testing.assert_array_equal(f.gt.points_next_lidar, made.gt.points_next_lidar)
+    np.testing.assert_array_equal(f.gt.instance_id, made.gt.instance_id)
+    np.testing.assert_array_equal(f.gt.velocity_world, made.gt.velocity_world)
+    assert read == [5] and calls == [5]
 
 
 def test_reopen_reuses_the_sequence_files(tmp_path):
