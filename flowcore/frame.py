@@ -133,7 +133,7 @@ class FrameGT:
 @_read_through
 class LazyFrameGT(_MadeWhenRead, FrameGT):
     """:class:`FrameGT` made by ``make()`` when first read: the twin reads its cached ground
-    truth (about twice the scan's bytes) only when a metric asks for it, not for the first
+    truth (about 1.7x the scan's bytes) only when a metric asks for it, not for the first
     image."""
 
 

@@ -99,7 +99,7 @@ def test_half_written_frame_is_regenerated(twin, damage):
 
 
 def test_the_ground_truth_is_read_when_first_asked_for(twin, monkeypatch):
-    """A cached frame reads its scan at once and its ground truth (twice the scan's bytes)
+    """A cached frame reads its scan at once and its ground truth (1.7x the scan's bytes)
     only when a field of it is read, once, with the values the render wrote."""
     from flowcore.frame import LazyFrameGT
 
