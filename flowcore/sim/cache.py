@@ -270,8 +270,6 @@ def read_scan(layout: TwinLayout, i: int) -> np.ndarray | None:
             return None
     except (OSError, KeyError, TypeError):
         return None
-    if len(scan) % 16:
-        return None
     return np.frombuffer(scan, dtype="<f4").reshape(-1, 4).astype(np.float32)
 
 
